@@ -78,8 +78,11 @@ class Motion:
         their twist about the hinge axis.
         """
         root_pos, root_quat, joint_quat = root_pos.float(), quat_normalize(root_quat.float()), joint_quat.float()
-        if target_fps is not None and abs(fps - target_fps) > 1e-6:
-            root_pos, root_quat, joint_quat = resample_pose(root_pos, root_quat, joint_quat, fps, target_fps)
+        fps = float(fps)
+        if target_fps is not None:
+            # Rates within 0.01 % (a frame time printed as 0.0333333) count as equal; nothing to resample.
+            if abs(fps - target_fps) > 1e-4 * target_fps:
+                root_pos, root_quat, joint_quat = resample_pose(root_pos, root_quat, joint_quat, fps, target_fps)
             fps = target_fps
         dof_pos = joint_quat_to_dof(joint_quat)
         return cls(compute_frames(root_pos, root_quat, dof_pos, fps), fps=fps, **info)
@@ -90,9 +93,14 @@ class Motion:
             self.channel("root_pos"), self.channel("root_quat"), self.joint_quat(), self.fps, fps, **self._info()
         )
 
-    def ground_aligned(self) -> Motion:
-        """The motion shifted vertically so that its lowest collision geometry over all frames touches z = 0."""
-        shift = -lowest_height(self).min()
+    def ground_aligned(self, quantile: float = 0.05) -> Motion:
+        """The motion shifted vertically so that its lowest collision geometry touches z = 0.
+
+        The ground is the `quantile` of the per-frame lowest heights, not their minimum: one glitched frame
+        (DeepMimic's crawl has one 6 cm below the rest) would otherwise leave the whole clip floating.
+        quantile=0 takes the strict minimum.
+        """
+        shift = -torch.quantile(lowest_height(self), quantile)
         root_pos = self.channel("root_pos").clone()
         root_pos[:, 2] += shift
         info = self._info()
@@ -187,17 +195,34 @@ def dof_velocity(dof_pos: torch.Tensor, joint_quat: torch.Tensor, fps: float) ->
     return vel
 
 
+def resample_weights(num_frames: int, fps: float, target_fps: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """For resampling num_frames at fps to target_fps over the same span: left indices (T',) and weights (T',)."""
+    if num_frames < 2:
+        return torch.zeros(num_frames, dtype=torch.long), torch.zeros(num_frames)
+    duration = (num_frames - 1) / fps
+    t_new = torch.arange(0, int(duration * target_fps + 1e-3) + 1, dtype=torch.float64) / target_fps
+    x = (t_new * fps).clamp(max=num_frames - 1)
+    i0 = x.floor().long().clamp(max=num_frames - 2)
+    return i0, (x - i0).float()
+
+
+def lerp_frames(x: torch.Tensor, i0: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Linear interpolation of x (T, ...) between frames i0 and i0 + 1 with weights w (T',)."""
+    if x.shape[0] < 2:
+        return x
+    w = w.to(x.dtype).reshape(-1, *([1] * (x.ndim - 1)))
+    return x[i0] * (1 - w) + x[i0 + 1] * w
+
+
+def slerp_frames(q: torch.Tensor, i0: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Slerp of rotations q (T, ..., 4) between frames i0 and i0 + 1 with weights w (T',)."""
+    if q.shape[0] < 2:
+        return q
+    w = w.to(q.dtype).reshape(-1, *([1] * (q.ndim - 2))).expand(-1, *q.shape[1:-1])
+    return quat_slerp(q[i0], q[i0 + 1], w)
+
+
 def resample_pose(root_pos, root_quat, joint_quat, fps: float, target_fps: float):
     """Resample (T, 3), (T, 4), (T, J, 4) from fps to target_fps over the same time span."""
-    n = root_pos.shape[0]
-    if n < 2:
-        return root_pos, root_quat, joint_quat
-    duration = (n - 1) / fps
-    t_new = torch.arange(0, int(duration * target_fps + 1e-6) + 1, dtype=torch.float64) / target_fps
-    x = (t_new * fps).clamp(max=n - 1)
-    i0 = x.floor().long().clamp(max=n - 2)
-    w = (x - i0).float()
-    pos = root_pos[i0] * (1 - w[:, None]) + root_pos[i0 + 1] * w[:, None]
-    quat = quat_slerp(root_quat[i0], root_quat[i0 + 1], w)
-    joints = quat_slerp(joint_quat[i0], joint_quat[i0 + 1], w[:, None].expand(-1, joint_quat.shape[1]))
-    return pos, quat, joints
+    i0, w = resample_weights(root_pos.shape[0], fps, target_fps)
+    return lerp_frames(root_pos, i0, w), slerp_frames(root_quat, i0, w), slerp_frames(joint_quat, i0, w)

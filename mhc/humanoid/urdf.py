@@ -124,7 +124,8 @@ def _joints_sim(joint: spec.Joint, parent: str, offset) -> str:
     if joint.kind == "hinge":
         limit = (joint.lower[0], joint.upper[0], joint.effort)
         return _joint_xml(joint.name, "revolute", parent, joint.body, offset, spec.HINGE_AXIS, limit)
-    return _joint_xml(joint.name, "spherical", parent, joint.body, offset)
+    # The axis means nothing for a spherical joint; it only keeps PyBullet's URDF parser from warning.
+    return _joint_xml(joint.name, "spherical", parent, joint.body, offset, axis=(1, 0, 0))
 
 
 def _build(sim: bool) -> str:

@@ -1,0 +1,50 @@
+"""mhc: a Masked Humanoid Controller pipeline. Run `mhc COMMAND --help` for each stage and its examples."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def _import_pybullet_quietly() -> None:
+    """pybullet prints its build time on stdout at import; keep stdout clean for --json."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        import pybullet  # noqa: F401
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+_import_pybullet_quietly()
+
+from cli import info, prepare_data, show  # noqa: E402
+
+STAGES = (prepare_data, show, info)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand."""
+    parser = argparse.ArgumentParser(prog="mhc", description=__doc__)
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for stage in STAGES:
+        stage.add_parser(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `mhc` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "run", None):
+        parser.print_help()
+        return 2
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
