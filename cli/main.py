@@ -3,21 +3,27 @@
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import sys
 
 
 def _import_pybullet_quietly() -> None:
-    """pybullet prints its build time on stdout at import; keep stdout clean for --json."""
+    """pybullet prints its build time at import; keep stdout clean for --json and stderr for one-line errors."""
     sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
+    os.close(devnull)
     try:
         import pybullet  # noqa: F401
     finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+        ctypes.CDLL(None).fflush(None)  # flush C's stdio buffers while they still point at /dev/null
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
 
 
 _import_pybullet_quietly()

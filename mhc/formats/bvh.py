@@ -50,10 +50,12 @@ def parse(path: str | Path) -> BvhFile:
     try:
         joints, pos = _parse_hierarchy(tokens, 1)
         return _parse_motion(path, tokens, pos, joints)
-    except (IndexError, ValueError) as exc:
-        if isinstance(exc, MotionFormatError):
-            raise
-        raise MotionFormatError(path, f"malformed BVH ({exc or 'truncated'})") from None
+    except MotionFormatError:
+        raise
+    except IndexError:
+        raise MotionFormatError(path, "malformed BVH (the file ends inside the HIERARCHY or MOTION header)") from None
+    except ValueError as exc:
+        raise MotionFormatError(path, f"malformed BVH ({exc})") from None
 
 
 def _parse_hierarchy(tokens: list[str], pos: int) -> tuple[list[BvhJoint], int]:

@@ -21,5 +21,5 @@ joints:
   left_foot: LeftFoot
 points:
   - {body: head, offset: [0.0, 0.0, 0.09], source: Head, weight: 0.5}
-  - {body: right_foot, offset: [0.12, 0.0, -0.03], source: RightToe, weight: 0.5}
-  - {body: left_foot, offset: [0.12, 0.0, -0.03], source: LeftToe, weight: 0.5}
+  - {body: right_foot, offset: [0.12, 0.0, -0.055], source: RightToe, weight: 0.5}
+  - {body: left_foot, offset: [0.12, 0.0, -0.055], source: LeftToe, weight: 0.5}

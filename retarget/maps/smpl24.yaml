@@ -20,8 +20,8 @@ joints:
   left_shin: Left_knee
   left_foot: Left_ankle
 points:
-  - {body: right_foot, offset: [0.12, 0.0, -0.03], source: Right_foot, weight: 0.5}
-  - {body: left_foot, offset: [0.12, 0.0, -0.03], source: Left_foot, weight: 0.5}
+  - {body: right_foot, offset: [0.12, 0.0, -0.055], source: Right_foot, weight: 0.5}
+  - {body: left_foot, offset: [0.12, 0.0, -0.055], source: Left_foot, weight: 0.5}
   - {body: head, offset: [0.0, 0.0, 0.09], source: Head, weight: 0.5}
 skeleton:  # SMPL joint order (the order of the 72 pose parameters)
   names: [Pelvis, Left_hip, Right_hip, Spine1, Left_knee, Right_knee, Spine2, Left_ankle, Right_ankle, Spine3,
