@@ -19,21 +19,11 @@ from mhc.rotations import (
     quat_from_axis_angle,
     quat_from_euler_xyz,
     quat_identity,
-    quat_mul,
     quat_rotate,
     quat_to_euler_xyz,
     quat_to_exp_map,
     quat_twist_angle,
 )
-
-
-@lru_cache(maxsize=None)
-def _tree_levels() -> tuple[tuple[int, ...], ...]:
-    """Bodies grouped by depth in the tree (root excluded), so FK runs one batched step per level."""
-    depth = [0] * spec.NUM_BODIES
-    for j in range(1, spec.NUM_BODIES):
-        depth[j] = depth[spec.PARENTS[j]] + 1
-    return tuple(tuple(j for j in range(spec.NUM_BODIES) if depth[j] == d) for d in range(1, max(depth) + 1))
 
 
 @lru_cache(maxsize=None)
@@ -106,28 +96,56 @@ def urdf_angles_to_dof(angles: torch.Tensor) -> torch.Tensor:
     return dof
 
 
+_CHUNK = 8192  # frames per pass: keeps every temporary in cache (2x faster than one pass over 100k frames)
+
+
 def forward_kinematics(
     root_pos: torch.Tensor, root_quat: torch.Tensor, joint_quat: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Global body positions (B, J, 3) and rotations (B, J, 4).
+    """Global body positions (B, J, 3) and rotations (B, J, 4) xyzw.
 
     root_pos (B, 3), root_quat (B, 4) xyzw: the pelvis frame in the world. joint_quat (B, J, 4): each body's
     rotation relative to its parent (the pelvis entry is ignored). Any leading batch shape works.
     """
     batch = root_pos.shape[:-1]
-    offsets = body_offsets(root_pos.dtype, root_pos.device)
-    parents = torch.tensor(spec.PARENTS)
-    pos_t = torch.empty(*batch, spec.NUM_BODIES, 3, dtype=root_pos.dtype, device=root_pos.device)
-    rot_t = torch.empty(*batch, spec.NUM_BODIES, 4, dtype=root_pos.dtype, device=root_pos.device)
-    pos_t[..., 0, :] = root_pos
-    rot_t[..., 0, :] = root_quat
-    for level in _tree_levels():
-        idx = list(level)
-        par = parents[idx].tolist()
-        parent_rot = rot_t[..., par, :]
-        pos_t[..., idx, :] = pos_t[..., par, :] + quat_rotate(parent_rot, offsets[idx].expand(*batch, len(idx), 3))
-        rot_t[..., idx, :] = quat_mul(parent_rot, joint_quat[..., idx, :])
-    return pos_t, rot_t
+    flat = (root_pos.reshape(-1, 3), root_quat.reshape(-1, 4), joint_quat.reshape(-1, spec.NUM_BODIES, 4))
+    n = flat[0].shape[0]
+    parts = [_fk_chunk(*(x[i : i + _CHUNK] for x in flat)) for i in range(0, max(n, 1), _CHUNK)]
+    pos = torch.cat([p for p, _ in parts]) if len(parts) > 1 else parts[0][0]
+    rot = torch.cat([r for _, r in parts]) if len(parts) > 1 else parts[0][1]
+    return pos.reshape(*batch, spec.NUM_BODIES, 3), rot.reshape(*batch, spec.NUM_BODIES, 4)
+
+
+def _fk_chunk(root_pos: torch.Tensor, root_quat: torch.Tensor, joint_quat: torch.Tensor):
+    """FK on (B, ...) with each component a separate (B,) tensor: no gather, stack or unbind per body."""
+    local = joint_quat.permute(1, 2, 0)  # (J, 4, B)
+    rot: list[tuple] = [tuple(root_quat.T)]
+    pos: list[tuple] = [tuple(root_pos.T)]
+    for j in range(1, spec.NUM_BODIES):
+        parent = spec.PARENTS[j]
+        step = _rotate_constant(rot[parent], spec.OFFSETS[j])
+        pos.append(tuple(a + b for a, b in zip(pos[parent], step)))
+        rot.append(_quat_mul_components(rot[parent], tuple(local[j])))
+    return torch.stack([torch.stack(p, -1) for p in pos], 1), torch.stack([torch.stack(q, -1) for q in rot], 1)
+
+
+def _quat_mul_components(a: tuple, b: tuple) -> tuple:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def _rotate_constant(q: tuple, v: tuple[float, float, float]) -> tuple:
+    """Rotate the constant vector v by quaternion components q (v + 2w(u×v) + 2u×(u×v))."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
 
 
 @lru_cache(maxsize=None)

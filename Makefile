@@ -1,0 +1,38 @@
+# mhc: `make demo` runs the main job on the embedded DeepMimic clips; `make test` runs the tests.
+# Both set up a virtual environment first. PYTHON picks the interpreter (Python 3.10+; 3.11 tested).
+
+PYTHON ?= python3
+VENV ?= .venv
+OUT ?= out
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.mhc-installed
+
+.PHONY: setup demo test test-fast bench clean
+
+# torch: a present torch is left alone; otherwise the CPU build torch==2.13.0 (an unpinned torch would pull a
+# multi-GB CUDA build). The pin applies only here, so users who bring their own torch keep it.
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/mhc prepare-data --dataset deepmimic -o $(OUT)/deepmimic.npz
+	$(BIN)/mhc show $(OUT)/deepmimic.npz --clip humanoid3d_walk -o $(OUT)/humanoid3d_walk.mp4
+	@echo "demo: dataset $(OUT)/deepmimic.npz, video $(OUT)/humanoid3d_walk.mp4"
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_fk.py
+
+clean:
+	rm -rf $(OUT) .pytest_cache
