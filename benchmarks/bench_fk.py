@@ -32,17 +32,23 @@ def _rate(fn, frames: int, repeats: int = 5) -> float:
     return frames * repeats / (time.perf_counter() - start)
 
 
-def bench_ours(batch: int, device: str) -> float:
+def bench_ours(batch: int, device: str, compiled: bool = False) -> float:
     dof = torch.randn(batch, spec.NUM_DOFS, device=device)
     root_pos, root_quat = torch.randn(batch, 3, device=device), quat_normalize(torch.randn(batch, 4, device=device))
     joint_quat = dof_to_joint_quat(dof)
 
     def run():
-        forward_kinematics(root_pos, root_quat, joint_quat)
+        forward_kinematics(root_pos, root_quat, joint_quat, compiled=compiled)
         if device == "cuda":
             torch.cuda.synchronize()
 
     return _rate(run, batch)
+
+
+def _sample(batch: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    dof = torch.randn(batch, spec.NUM_DOFS, generator=g)
+    return torch.randn(batch, 3, generator=g), quat_normalize(torch.randn(batch, 4, generator=g)), dof_to_joint_quat(dof)
 
 
 def bench_pk(batch: int) -> float:
@@ -68,6 +74,13 @@ def main() -> None:
           f"{args.threads} thread(s)")  # fmt: skip
     for batch in (1_000, 10_000, 100_000):
         print(f"FK ours              batch {batch:>7}: {bench_ours(batch, 'cpu') / 1e6:6.2f} M frames/s (cpu)")
+    start = time.perf_counter()
+    eager, _ = forward_kinematics(*(x[:1000] for x in _sample(1000)))
+    fused, _ = forward_kinematics(*_sample(1000)[:3], compiled=True)
+    print(f"torch.compile of the FK kernel: {time.perf_counter() - start:.1f} s (cached by inductor after the first run)")
+    print(f"  compiled vs eager max |diff|: {(eager - fused).abs().max().item():.2e} m")
+    for batch in (10_000, 100_000):
+        print(f"FK ours, compiled    batch {batch:>7}: {bench_ours(batch, 'cpu', compiled=True) / 1e6:6.2f} M frames/s (cpu)")
     if torch.cuda.is_available():
         for batch in (100_000, 1_000_000):
             print(f"FK ours              batch {batch:>7}: {bench_ours(batch, 'cuda') / 1e6:6.2f} M frames/s (cuda)")

@@ -93,3 +93,21 @@ def test_lowest_geometry_height_of_the_zero_pose():
     pos, quat = K.forward_kinematics(torch.zeros(1, 3), torch.tensor([[0.0, 0, 0, 1]]), K.dof_to_joint_quat(torch.zeros(1, 28)))
     expected = -(0.421546 + 0.40987) - 0.0225 - 0.0275
     assert K.lowest_geometry_height(pos, quat).item() == pytest.approx(expected, abs=1e-6)
+
+
+def test_pytorch_kinematics_on_the_urdf_matches_pybullet_on_the_sim_model():
+    """The two models agree directly: revolute-triple URDF (pytorch-kinematics) vs spherical joints (PyBullet)."""
+    chain = pk.build_chain_from_urdf(build_kinematic_urdf()).to(dtype=torch.float64)
+    root_pos, root_quat, dof = _random_pose(8, seed=4)
+    frames = chain.forward_kinematics(K.dof_to_urdf_angles(dof))
+    local = torch.stack([frames[b].get_matrix()[:, :3, 3] for b in spec.BODY_NAMES], dim=1)
+    urdf_world = root_pos[:, None] + quat_rotate(root_quat[:, None].expand(-1, spec.NUM_BODIES, -1), local)
+    joint_quat = K.dof_to_joint_quat(dof)
+    client = p.connect(p.DIRECT)
+    try:
+        humanoid = BulletHumanoid(client)
+        for i in range(len(dof)):
+            humanoid.set_pose(root_pos[i].numpy(), root_quat[i].numpy(), joint_quat[i].numpy())
+            assert np.abs(humanoid.link_frame_positions() - urdf_world[i].numpy()).max() < 1e-4
+    finally:
+        p.disconnect(client)
