@@ -1,4 +1,4 @@
-"""The one channel layout of a motion frame: names → slices of the flat feature vector (F = 255 values).
+"""The one channel layout of a motion frame: names → slices of the flat feature vector (F = 347 values).
 
 Every other module indexes frames through `LAYOUT` by name (`LAYOUT.view(x, "global_pos")`,
 `LAYOUT.indices("global_pos", bodies=["head"])`); no index number appears anywhere else.
@@ -10,14 +10,16 @@ Every other module indexes frames through `LAYOUT` by name (`LAYOUT.view(x, "glo
 | root_rot6d   | (6,)    | root       | the same orientation as 6D                                                |
 | root_lin_vel | (3,)    | root       | pelvis linear velocity, world, m/s                                        |
 | root_ang_vel | (3,)    | root       | pelvis angular velocity, world, rad/s                                     |
+| root_heading | (2,)    | root       | (cos, sin) of the pelvis heading (yaw of its x axis)                      |
 | dof_pos      | (28,)   | dof        | ball joint: rotation vector of its local rotation; hinge: angle about +y   |
 | dof_vel      | (28,)   | dof        | ball joint: angular velocity in the child frame (PyBullet's); hinge: rad/s |
 | joint_rot6d  | (15, 6) | joint_rot  | per body: rotation relative to its parent (pelvis: relative to heading)   |
 | local_pos    | (15, 3) | local_pos  | body positions minus root position, in the root's heading (yaw) frame     |
 | global_pos   | (15, 3) | global_pos | body positions, world, m                                                  |
+| global_rot6d | (15, 6) | global_rot | body orientations, world, 6D                                              |
 
-The groups are the paper's four channels (root, joint rotations, local positions, global positions) plus the
-DoF state the simulator needs.
+The groups are the paper's four channels (root, joint rotations, local positions, global positions), the DoF
+state the simulator needs, and world orientations (what a VR headset and controllers give).
 """
 
 from __future__ import annotations
@@ -61,11 +63,13 @@ _CHANNEL_SPECS: tuple[tuple[str, tuple[int, ...], str], ...] = (
     ("root_rot6d", (6,), "root"),
     ("root_lin_vel", (3,), "root"),
     ("root_ang_vel", (3,), "root"),
+    ("root_heading", (2,), "root"),
     ("dof_pos", (spec.NUM_DOFS,), "dof"),
     ("dof_vel", (spec.NUM_DOFS,), "dof"),
     ("joint_rot6d", (spec.NUM_BODIES, 6), "joint_rot"),
     ("local_pos", (spec.NUM_BODIES, 3), "local_pos"),
     ("global_pos", (spec.NUM_BODIES, 3), "global_pos"),
+    ("global_rot6d", (spec.NUM_BODIES, 6), "global_rot"),
 )
 
 
@@ -104,9 +108,16 @@ class Layout:
         c = self.channel(name)
         return frames[..., c.slice].unflatten(-1, c.shape)
 
-    def indices(self, name: str, bodies: list[str] | tuple[str, ...] | None = None) -> list[int]:
-        """Flat indices of a channel, or of the named bodies' entries of a per-body channel."""
+    def indices(
+        self, name: str, bodies: list[str] | tuple[str, ...] | None = None, components: list[int] | None = None
+    ) -> list[int]:
+        """Flat indices of a channel; of the named bodies' entries of a per-body channel; or of some components
+        of a flat channel (e.g. root_pos component 2, the height)."""
         c = self.channel(name)
+        if components is not None:
+            if c.per_body or any(not 0 <= k < c.size for k in components):
+                raise ValueError(f"components {components} do not fit channel {name!r} of shape {c.shape}")
+            return [c.start + k for k in components]
         if bodies is None:
             return list(range(c.start, c.start + c.size))
         if not c.per_body:

@@ -13,7 +13,7 @@ import torch
 from mhc.kinematics import dof_index_groups, dof_to_joint_quat, forward_kinematics, joint_quat_to_dof, lowest_geometry_height
 from mhc.layout import LAYOUT
 from mhc.rotations import (
-    heading_quat,
+    heading_angle,
     quat_conjugate,
     quat_mul,
     quat_normalize,
@@ -21,6 +21,7 @@ from mhc.rotations import (
     quat_slerp,
     quat_to_exp_map,
     quat_to_rot6d,
+    yaw_quat,
 )
 
 TARGET_FPS = 30.0
@@ -138,8 +139,9 @@ def compute_frames(root_pos: torch.Tensor, root_quat: torch.Tensor, dof_pos: tor
     if root_pos.shape[0] == 0:
         raise ValueError("a motion needs at least one frame")
     joint_quat = dof_to_joint_quat(dof_pos)
-    body_pos, _ = forward_kinematics(root_pos, root_quat, joint_quat)
-    heading = heading_quat(root_quat)
+    body_pos, body_quat = forward_kinematics(root_pos, root_quat, joint_quat)
+    yaw = heading_angle(root_quat)
+    heading = yaw_quat(yaw)
     heading_inv = quat_conjugate(heading)[:, None].expand(-1, body_pos.shape[1], -1)
     local_rot = joint_quat.clone()
     local_rot[:, 0] = quat_mul(quat_conjugate(heading), root_quat)
@@ -149,11 +151,13 @@ def compute_frames(root_pos: torch.Tensor, root_quat: torch.Tensor, dof_pos: tor
         "root_rot6d": quat_to_rot6d(root_quat),
         "root_lin_vel": finite_difference(root_pos, fps),
         "root_ang_vel": world_angular_velocity(root_quat, fps),
+        "root_heading": torch.stack((torch.cos(yaw), torch.sin(yaw)), dim=-1),
         "dof_pos": dof_pos,
         "dof_vel": dof_velocity(dof_pos, joint_quat, fps),
         "joint_rot6d": quat_to_rot6d(local_rot),
         "local_pos": quat_rotate(heading_inv, body_pos - root_pos[:, None]),
         "global_pos": body_pos,
+        "global_rot6d": quat_to_rot6d(body_quat),
     }
     return LAYOUT.pack(values)
 

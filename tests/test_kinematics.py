@@ -38,13 +38,16 @@ def test_fk_matches_pytorch_kinematics_on_the_urdf():
 def test_fk_matches_pybullet_link_frames_of_the_sim_model():
     root_pos, root_quat, dof = _random_pose(16, seed=2)
     joint_quat = K.dof_to_joint_quat(dof)
-    ours, _ = K.forward_kinematics(root_pos, root_quat, joint_quat)
+    ours, ours_rot = K.forward_kinematics(root_pos, root_quat, joint_quat)
     client = p.connect(p.DIRECT)
     try:
         humanoid = BulletHumanoid(client)
         for i in range(len(dof)):
             humanoid.set_pose(root_pos[i].numpy(), root_quat[i].numpy(), joint_quat[i].numpy())
             assert np.abs(humanoid.link_frame_positions() - ours[i].numpy()).max() < 1e-4
+            # orientations agree up to the quaternion sign
+            dots = np.abs((humanoid.link_frame_orientations() * ours_rot[i].numpy()).sum(-1))
+            assert dots.min() > 1 - 1e-6
     finally:
         p.disconnect(client)
 

@@ -19,7 +19,7 @@ def walk() -> Motion:
 
 
 def test_layout_is_named_and_contiguous():
-    assert LAYOUT.size == sum(c.size for c in LAYOUT.channels.values()) == 255
+    assert LAYOUT.size == sum(c.size for c in LAYOUT.channels.values()) == 347
     assert LAYOUT.indices("global_pos", bodies=["torso"]) == list(range(LAYOUT.channel("global_pos").start + 3, LAYOUT.channel("global_pos").start + 6))
     with pytest.raises(ValueError, match="valid channels"):
         LAYOUT.channel("nope")
@@ -77,3 +77,13 @@ def test_non_finite_values_are_named():
     frames[1, LAYOUT.channel("dof_vel").start] = float("nan")
     with pytest.raises(ValueError, match="dof_vel at frame 1"):
         Motion(frames).check_finite()
+
+
+def test_heading_and_world_orientation_channels(walk):
+    from mhc.rotations import heading_angle, quat_to_rot6d
+
+    yaw = heading_angle(walk.channel("root_quat"))
+    assert torch.allclose(walk.channel("root_heading"), torch.stack((yaw.cos(), yaw.sin()), -1), atol=1e-6)
+    assert torch.allclose(walk.channel("global_rot6d")[:, 0], walk.channel("root_rot6d"), atol=1e-6)
+    _, body_quat = forward_kinematics(walk.channel("root_pos"), walk.channel("root_quat"), walk.joint_quat())
+    assert torch.allclose(walk.channel("global_rot6d"), quat_to_rot6d(body_quat), atol=1e-6)

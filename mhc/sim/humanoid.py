@@ -41,6 +41,14 @@ class BulletHumanoid:
                 angle = 2.0 * np.arctan2(float(np.dot(q[:3], spec.HINGE_AXIS)), float(q[3]))
                 p.resetJointState(self.id, joint, angle, physicsClientId=self.client)
 
+    def link_frame_orientations(self) -> np.ndarray:
+        """World orientations (J, 4) xyzw of every body's link frame."""
+        out = np.zeros((spec.NUM_BODIES, 4))
+        out[0] = p.getBasePositionAndOrientation(self.id, physicsClientId=self.client)[1]
+        for body, joint in self.joint_of_body.items():
+            out[body] = p.getLinkState(self.id, joint, physicsClientId=self.client)[5]
+        return out
+
     def link_frame_positions(self) -> np.ndarray:
         """World positions (J, 3) of every body's link frame (the pelvis: the base link frame)."""
         out = np.zeros((spec.NUM_BODIES, 3))
