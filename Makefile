@@ -22,8 +22,10 @@ setup: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/mhc prepare-data --dataset deepmimic -o $(OUT)/deepmimic.npz
+	$(BIN)/mhc augment $(OUT)/deepmimic.npz -o $(OUT)/mplus.npz
 	$(BIN)/mhc show $(OUT)/deepmimic.npz --clip humanoid3d_walk -o $(OUT)/humanoid3d_walk.mp4
-	@echo "demo: dataset $(OUT)/deepmimic.npz, video $(OUT)/humanoid3d_walk.mp4"
+	$(BIN)/mhc show $(OUT)/deepmimic.npz --combine humanoid3d_walk humanoid3d_punch -o $(OUT)/walk_punch.mp4
+	@echo "demo: dataset $(OUT)/deepmimic.npz, M+ $(OUT)/mplus.npz, videos $(OUT)/humanoid3d_walk.mp4 $(OUT)/walk_punch.mp4"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -33,6 +35,7 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fk.py
+	$(BIN)/python benchmarks/bench_sampler.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -4,6 +4,7 @@ examples:
   mhc show out/deepmimic.npz --clip humanoid3d_walk -o out/walk.mp4
   mhc show out/deepmimic.npz --clip humanoid3d_walk --frame 10 -o out/walk.png
   mhc show out/deepmimic.npz --all -o out/renders/        # every clip, one MP4 each
+  mhc show out/deepmimic.npz --combine humanoid3d_walk humanoid3d_punch -o out/walk_punch.mp4   # an M+ pair
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import argparse
 from pathlib import Path
 
 from cli.common import EXIT_OK, add_json_flag, fail, print_json, progress
+from mhc.augment import combine
 from mhc.dataset import load_dataset
 from mhc.render import VideoError, render_motion, save_frame_png
 
@@ -25,6 +27,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("dataset", help="a prepared dataset (.npz)")
     parser.add_argument("--clip", action="append", default=[], help="clip name (repeatable); see `mhc info DATASET`")
     parser.add_argument("--all", action="store_true", help="render every clip into the folder given by -o")
+    parser.add_argument("--combine", nargs=2, metavar=("LOWER", "UPPER"),
+                        help="render the M+ combination: root and legs of LOWER, torso, head and arms of UPPER")  # fmt: skip
     parser.add_argument("--frame", type=int, help="write only this frame, as a PNG")
     parser.add_argument("-o", "--out", required=True, help="output .mp4 / .png, or a folder with several clips")
     parser.add_argument("--size", default="480x360", help="WIDTHxHEIGHT (default 480x360)")
@@ -38,9 +42,12 @@ def run(args) -> int:
         width, height = (int(v) for v in args.size.lower().split("x"))
         dataset = load_dataset(args.dataset)
         names = dataset.names() if args.all else args.clip
-        if not names:
-            return fail("choose clips with --clip NAME or --all; clips: " + ", ".join(dataset.names()))
         motions = [dataset.get(n) for n in names]
+        if args.combine:
+            motions.append(combine(dataset.get(args.combine[0]), dataset.get(args.combine[1])))
+            names.append(motions[-1].name.replace("|", "+"))
+        if not motions:
+            return fail("choose clips with --clip NAME, --combine LOWER UPPER or --all; clips: " + ", ".join(dataset.names()))
         outs = _outputs(Path(args.out), names, ".png" if args.frame is not None else ".mp4")
         written = []
         for motion, out in zip(motions, outs):

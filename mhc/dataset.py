@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +16,7 @@ import torch
 from mhc.humanoid import spec
 from mhc.layout import LAYOUT
 from mhc.motion import Motion
+from mhc.npzfile import layout_array, read_npz_checked, write_npz_atomic
 
 FORMAT_VERSION = "mhc-dataset-1"
 
@@ -46,20 +45,6 @@ class Dataset:
         raise ValueError(f"no clip {name!r}; clips: {', '.join(self.names())}")
 
 
-def write_npz_atomic(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write arrays to `path` through a temporary file in the same folder, so no half-written file is left."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_dataset(path: str | Path, dataset: Dataset) -> None:
     """Write the dataset file atomically."""
     if not dataset.motions:
@@ -72,7 +57,7 @@ def save_dataset(path: str | Path, dataset: Dataset) -> None:
     arrays = {
         "format_version": np.array(FORMAT_VERSION),
         "fps": np.array(dataset.fps, dtype=np.float64),
-        "layout": np.array(json.dumps(LAYOUT.describe())),
+        "layout": layout_array(),
         "body_names": np.array(spec.BODY_NAMES),
         "body_parents": np.array(spec.PARENTS, dtype=np.int64),
         "dof_names": np.array(spec.dof_names()),
@@ -90,25 +75,12 @@ def save_dataset(path: str | Path, dataset: Dataset) -> None:
     write_npz_atomic(path, arrays)
 
 
-REQUIRED_KEYS = ("format_version", "fps", "layout", "frames", "clip_name", "clip_start", "clip_length", "clip_weight", "clip_loop")
+REQUIRED_KEYS = ("fps", "layout", "frames", "clip_name", "clip_start", "clip_length", "clip_weight", "clip_loop")
 
 
 def load_dataset(path: str | Path) -> Dataset:
     """Read a dataset file, validating version, keys, layout and shapes; errors name the file."""
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such dataset file") from None
-    except Exception as exc:
-        raise ValueError(f"{path}: not a readable dataset file ({type(exc).__name__}: {exc})") from None
-    missing = [k for k in REQUIRED_KEYS if k not in arrays]
-    if missing:
-        raise ValueError(f"{path}: not an mhc dataset (missing keys {missing})")
-    if str(arrays["format_version"]) != FORMAT_VERSION:
-        raise ValueError(f"{path}: dataset version {arrays['format_version']}, this mhc reads {FORMAT_VERSION}")
-    if json.loads(str(arrays["layout"])) != LAYOUT.describe():
-        raise ValueError(f"{path}: frame layout differs from this mhc's; prepare the data again")
+    arrays = read_npz_checked(path, "dataset", FORMAT_VERSION, REQUIRED_KEYS)
     frames = torch.from_numpy(arrays["frames"])
     starts, lengths = arrays["clip_start"], arrays["clip_length"]
     if frames.ndim != 2 or frames.shape[1] != LAYOUT.size or int(lengths.sum()) != frames.shape[0]:

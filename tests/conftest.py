@@ -26,3 +26,12 @@ def shared_file(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"shared test data not found: {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def deepmimic_dataset():
+    """The embedded DeepMimic clips, prepared as prepare-data does (ground-aligned), once per session."""
+    from mhc.prepare import expand_inputs, prepare, resolve_manifest
+
+    dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
+    return dataset

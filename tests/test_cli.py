@@ -24,7 +24,7 @@ def mhc(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 def test_help_lists_every_subcommand_with_examples():
     top = mhc("--help").stdout
-    for command in ("prepare-data", "show", "info"):
+    for command in ("prepare-data", "augment", "show", "info"):
         assert command in top
         assert "example" in mhc(command, "--help").stdout
 
@@ -78,3 +78,16 @@ def test_prepare_every_shared_mocap_file(tmp_path):
     names = {c["name"] for c in summary["clips"]}
     assert summary["skipped"] == 0 and len(names) == 13
     assert {"cmu_01_01_fairmotion", "bandai1_walk_normal_001", "aistpp_gBR_sBM_cAll_d04_mBR0_ch01"} <= names
+
+
+def test_augment_and_render_a_combination(tmp_path):
+    data = tmp_path / "d.npz"
+    mhc("prepare-data", "--dataset", "deepmimic", "-o", str(data))
+    summary = json.loads(mhc("augment", str(data), "-o", str(tmp_path / "m.npz"), "--exclude-lower", "*getup*", "--json").stdout)
+    assert summary["clips"] == 15 and summary["entries"] == 15 + 13 * 14  # 2 getup clips give no legs
+    assert summary["materialised_bytes"] == summary["frames"] * 347 * 4
+    out = tmp_path / "walk_punch.mp4"
+    mhc("show", str(data), "--combine", "humanoid3d_walk", "humanoid3d_punch", "-o", str(out), "--size", "160x120")
+    assert cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT) == 65
+    bad = mhc("augment", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "x.npz"), check=False)
+    assert bad.returncode == 2 and "missing.npz: no such dataset file" in bad.stderr

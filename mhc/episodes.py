@@ -1,0 +1,142 @@
+"""Training and evaluation episodes: (initial state, directive of L frames, mask), batched torch, seeded.
+
+Training (the paper's recipe): the directive concatenates random pieces of 120-240 frames of M+ entries, each
+turned by a random yaw and moved to start where the previous piece ended; the initial state is a random M+
+frame (p = 0.9) or a fallen pose (p = 0.1), under a random yaw, placed at the directive's start; the mask comes
+from the mask sampler and is fixed over the episode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from mhc.augment import MPlus, loop_to_length, yaw_frames
+from mhc.layout import LAYOUT
+from mhc.masks import MaskSampler, preset_mask
+from mhc.npzfile import layout_array, read_npz_checked, write_npz_atomic
+
+FALLEN_VERSION = "mhc-fallen-1"
+_ROOT_XY = LAYOUT.indices("root_pos", components=[0, 1])
+
+
+@dataclass
+class EpisodeBatch:
+    """N episodes: init (N, F) the initial state; directive (N, L, F); mask (N, F) constant over the episode;
+    preset (N,) index into the mask sampler's names (-1 when given); fallen (N,) whether init is a fallen pose."""
+
+    init: torch.Tensor
+    directive: torch.Tensor
+    mask: torch.Tensor
+    preset: torch.Tensor
+    fallen: torch.Tensor
+
+
+def save_fallen_bank(path, frames: torch.Tensor) -> None:
+    """Write resting fallen states (K, F) (the env stage makes them with physics)."""
+    if frames.ndim != 2 or frames.shape[1] != LAYOUT.size or frames.shape[0] == 0:
+        raise ValueError(f"{path}: a fallen-pose bank needs frames (K>0, {LAYOUT.size}), got {tuple(frames.shape)}")
+    write_npz_atomic(path, {"format_version": np.array(FALLEN_VERSION), "layout": layout_array(),
+                            "frames": frames.numpy().astype(np.float32)})  # fmt: skip
+
+
+def load_fallen_bank(path) -> torch.Tensor:
+    """Fallen states (K, F) from a bank file, validated."""
+    arrays = read_npz_checked(path, "fallen-pose bank", FALLEN_VERSION, ("layout", "frames"))
+    frames = torch.from_numpy(arrays["frames"]).float()
+    if frames.ndim != 2 or frames.shape[1] != LAYOUT.size or frames.shape[0] == 0:
+        raise ValueError(f"{path}: frames {tuple(frames.shape)} must be (K>0, {LAYOUT.size})")
+    if not torch.isfinite(frames).all():
+        raise ValueError(f"{path}: non-finite values in the fallen-pose bank")
+    return frames
+
+
+class EpisodeSampler:
+    """Samples training episodes from M+; `evaluation` builds one without randomness."""
+
+    def __init__(
+        self, mplus: MPlus, length: int = 300, piece_frames: tuple[int, int] = (120, 240), p_fallen: float = 0.1,
+        fallen: torch.Tensor | None = None, masks: MaskSampler | None = None, seed: int = 0,
+    ):  # fmt: skip
+        if length < 1 or not 1 <= piece_frames[0] <= piece_frames[1]:
+            raise ValueError(f"need length >= 1 and 1 <= piece min <= max, got {length}, {piece_frames}")
+        self.mplus, self.length, self.piece_frames = mplus, length, piece_frames
+        self.fallen = fallen
+        self.p_fallen = p_fallen if fallen is not None else 0.0
+        self.masks = masks or MaskSampler()
+        self.generator = torch.Generator().manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.weights = np.asarray(mplus.index.weight, dtype=np.float64) / np.sum(mplus.index.weight)
+        self._xy_cache: dict[int, tuple] = {}
+
+    def sample(self, n: int) -> EpisodeBatch:
+        """n training episodes."""
+        directive = torch.empty(n, self.length, LAYOUT.size)
+        angle, pivot, target = np.empty((n, self.length)), np.empty((n, self.length, 2)), np.empty((n, self.length, 2))
+        for i in range(n):
+            self._fill_directive(directive[i], angle[i], pivot[i], target[i])
+        flat = directive.view(n * self.length, -1)
+        yaw_frames(flat, *(torch.from_numpy(a).float().reshape(n * self.length, -1).squeeze(-1) for a in (angle, pivot, target)), inplace=True)
+        init, fallen = self._initial_states(n, directive[:, 0, _ROOT_XY])
+        mask, preset = self.masks.sample(n, self.generator)
+        return EpisodeBatch(init, directive, mask, preset, fallen)
+
+    def _fill_directive(self, out: torch.Tensor, angle: np.ndarray, pivot: np.ndarray, target: np.ndarray) -> None:
+        """Copy one episode's pieces (raw frames) into out (L, F) and write each frame's yaw, pivot and target."""
+        filled, end_xy = 0, None
+        entries = self.rng.choice(len(self.weights), size=8, p=self.weights)  # rarely more than 3 are needed
+        lengths = self.rng.integers(self.piece_frames[0], self.piece_frames[1] + 1, size=8)
+        turns = self.rng.uniform(0.0, 2.0 * math.pi, size=8)
+        k = 0
+        while filled < self.length:
+            motion = self.mplus.get(int(entries[k % 8]))
+            count = min(int(lengths[k % 8]), self.length - filled, motion.num_frames)
+            start = int(self.rng.integers(0, motion.num_frames - count + 1))
+            out[filled : filled + count] = motion.frames[start : start + count]
+            xy = self._root_xy(motion)[[start, start + count - 1]]
+            a = float(turns[k % 8])
+            goal = xy[0] if end_xy is None else end_xy
+            angle[filled : filled + count], pivot[filled : filled + count], target[filled : filled + count] = a, xy[0], goal
+            c, s = math.cos(a), math.sin(a)
+            d = xy[1] - xy[0]
+            end_xy = np.array((c * d[0] - s * d[1], s * d[0] + c * d[1])) + goal
+            filled += count
+            k += 1
+
+    def _root_xy(self, motion) -> np.ndarray:
+        """Root xy (T, 2) of an M+ motion as numpy, cached by identity (pieces need only their two ends)."""
+        key = id(motion)
+        if key not in self._xy_cache or self._xy_cache[key][0] is not motion:
+            self._xy_cache[key] = (motion, motion.frames[:, _ROOT_XY].numpy().astype(np.float64))
+        return self._xy_cache[key][1]
+
+    def _initial_states(self, n: int, start_xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(n, F) initial states at the directive starts, and which are fallen poses."""
+        fallen = torch.from_numpy(self.rng.random(n) < self.p_fallen)
+        entries = self.rng.choice(len(self.weights), size=n, p=self.weights)
+        states = []
+        for i in range(n):
+            if fallen[i]:
+                states.append(self.fallen[int(self.rng.integers(0, self.fallen.shape[0]))])
+            else:
+                motion = self.mplus.get(int(entries[i]))
+                states.append(motion.frames[int(self.rng.integers(0, motion.num_frames))])
+        states = torch.stack(states)
+        angle = torch.from_numpy(self.rng.uniform(0.0, 2.0 * math.pi, n)).float()
+        return yaw_frames(states, angle, states[:, _ROOT_XY], start_xy), fallen
+
+    def evaluation(self, entry: int, start: int = 0, mask: str | torch.Tensor = "full", length: int | None = None) -> EpisodeBatch:
+        """One episode with no randomness: M+ entry `entry` (a clip, or a pair for combine) from frame `start`,
+        its first frame as the initial state. Looping clips are extended to `length`; others are cut at their end."""
+        motion = self.mplus.get(entry)
+        length = length or self.length
+        if not 0 <= start < motion.num_frames:
+            raise ValueError(f"start {start} outside entry {entry} ({motion.name}, {motion.num_frames} frames)")
+        if motion.loop and motion.num_frames - start < length:
+            motion = loop_to_length(motion, start + length)
+        frames = motion.frames[start : start + length]
+        m = preset_mask(mask) if isinstance(mask, str) else mask
+        return EpisodeBatch(frames[:1].clone(), frames[None].clone(), m[None].clone(), torch.tensor([-1]), torch.tensor([False]))
