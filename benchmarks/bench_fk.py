@@ -48,7 +48,11 @@ def bench_ours(batch: int, device: str, compiled: bool = False) -> float:
 def _sample(batch: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     dof = torch.randn(batch, spec.NUM_DOFS, generator=g)
-    return torch.randn(batch, 3, generator=g), quat_normalize(torch.randn(batch, 4, generator=g)), dof_to_joint_quat(dof)
+    return (
+        torch.randn(batch, 3, generator=g),
+        quat_normalize(torch.randn(batch, 4, generator=g)),
+        dof_to_joint_quat(dof),
+    )
 
 
 def bench_pk(batch: int) -> float:
@@ -60,7 +64,16 @@ def bench_pk(batch: int) -> float:
 def bench_prepare() -> float:
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        cmd = [sys.executable, "-m", "cli.main", "prepare-data", "--dataset", "deepmimic", "-o", str(Path(tmp) / "d.npz")]
+        cmd = [
+            sys.executable,
+            "-m",
+            "cli.main",
+            "prepare-data",
+            "--dataset",
+            "deepmimic",
+            "-o",
+            str(Path(tmp) / "d.npz"),
+        ]
         subprocess.run(cmd, check=True, capture_output=True, cwd=Path(__file__).resolve().parent.parent)
         return time.perf_counter() - start
 
@@ -77,10 +90,14 @@ def main() -> None:
     start = time.perf_counter()
     eager, _ = forward_kinematics(*(x[:1000] for x in _sample(1000)))
     fused, _ = forward_kinematics(*_sample(1000)[:3], compiled=True)
-    print(f"torch.compile of the FK kernel: {time.perf_counter() - start:.1f} s (cached by inductor after the first run)")
+    print(
+        f"torch.compile of the FK kernel: {time.perf_counter() - start:.1f} s (cached by inductor after the first run)"
+    )
     print(f"  compiled vs eager max |diff|: {(eager - fused).abs().max().item():.2e} m")
     for batch in (10_000, 100_000):
-        print(f"FK ours, compiled    batch {batch:>7}: {bench_ours(batch, 'cpu', compiled=True) / 1e6:6.2f} M frames/s (cpu)")
+        print(
+            f"FK ours, compiled    batch {batch:>7}: {bench_ours(batch, 'cpu', compiled=True) / 1e6:6.2f} M frames/s (cpu)"
+        )
     if torch.cuda.is_available():
         for batch in (100_000, 1_000_000):
             print(f"FK ours              batch {batch:>7}: {bench_ours(batch, 'cuda') / 1e6:6.2f} M frames/s (cuda)")

@@ -23,14 +23,18 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0, help="time per batch size")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread"
+    )
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     mplus = mplus_from_dataset(dataset)
     start = time.perf_counter()
     for k in range(len(mplus)):
         mplus.get(k)
     print(f"M+: {len(mplus)} entries, all combinations built in {time.perf_counter() - start:.2f} s (then cached)")
-    fallen = torch.stack([dataset.get("humanoid3d_getup_faceup").frames[0], dataset.get("humanoid3d_getup_facedown").frames[0]])
+    fallen = torch.stack(
+        [dataset.get("humanoid3d_getup_faceup").frames[0], dataset.get("humanoid3d_getup_facedown").frames[0]]
+    )
     sampler = EpisodeSampler(mplus, fallen=fallen, seed=0)
     for batch in (1, 16, 64, 256):
         sampler.sample(batch)

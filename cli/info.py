@@ -48,9 +48,14 @@ def run(args) -> int:
         print_json(info)
     elif args.dataset:
         for c in info["clips"]:
-            print(f"{c['name']:<40} {c['frames']:>6} frames {c['seconds']:>7.2f} s  loop={c['loop']}  weight={c['weight']}")
+            print(
+                f"{c['name']:<40} {c['frames']:>6} frames {c['seconds']:>7.2f} s  loop={c['loop']}  weight={c['weight']}"
+            )
     else:
         print(f"humanoid: {len(spec.BODY_NAMES)} bodies, {spec.NUM_DOFS} DoF, {info['mass_kg']} kg")
-        print(f"frame layout ({LAYOUT.size} values): " + ", ".join(f"{c['name']}{tuple(c['shape'])}" for c in info["layout"]))
+        print(
+            f"frame layout ({LAYOUT.size} values): "
+            + ", ".join(f"{c['name']}{tuple(c['shape'])}" for c in info["layout"])
+        )
         print(f"kinematic URDF: {info['kinematic_urdf']}\nsimulation URDF: {info['sim_urdf']}")
     return EXIT_OK

@@ -47,7 +47,9 @@ def run(args) -> int:
             motions.append(combine(dataset.get(args.combine[0]), dataset.get(args.combine[1])))
             names.append(motions[-1].name.replace("|", "+"))
         if not motions:
-            return fail("choose clips with --clip NAME, --combine LOWER UPPER or --all; clips: " + ", ".join(dataset.names()))
+            return fail(
+                "choose clips with --clip NAME, --combine LOWER UPPER or --all; clips: " + ", ".join(dataset.names())
+            )
         outs = _outputs(Path(args.out), names, ".png" if args.frame is not None else ".mp4")
         written = []
         for motion, out in zip(motions, outs):

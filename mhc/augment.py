@@ -60,7 +60,12 @@ def loop_to_length(motion: Motion, length: int) -> Motion:
         quat.append(turned_quat)
         dofs.append(dof[1:])
     cat = [torch.cat(x)[:length] for x in (pos, quat, dofs)]
-    info = {"name": motion.name, "source": motion.source, "loop": False, "meta": {**motion.meta, "looped_cycles": cycle}}
+    info = {
+        "name": motion.name,
+        "source": motion.source,
+        "loop": False,
+        "meta": {**motion.meta, "looped_cycles": cycle},
+    }
     return Motion(compute_frames(*cat, motion.fps), motion.fps, **info)
 
 
@@ -77,7 +82,14 @@ def rotate_yaw(motion: Motion, angle: float) -> Motion:
     """The whole clip turned by `angle` (rad) about the vertical axis through its first root position (via FK)."""
     root_pos, root_quat, dof = _base(motion)
     pos, quat = _yaw_about(root_pos, root_quat, angle, root_pos[0])
-    return Motion(compute_frames(pos, quat, dof, motion.fps), motion.fps, motion.name, motion.source, motion.loop, dict(motion.meta))
+    return Motion(
+        compute_frames(pos, quat, dof, motion.fps),
+        motion.fps,
+        motion.name,
+        motion.source,
+        motion.loop,
+        dict(motion.meta),
+    )
 
 
 def combine(lower: Motion, upper: Motion) -> Motion:
@@ -95,7 +107,14 @@ def combine(lower: Motion, upper: Motion) -> Motion:
     dof[:, LOWER_DOFS] = lower.channel("dof_pos")[:, LOWER_DOFS]
     name = lower.name if lower.name == upper.name else f"{lower.name}|{upper.name}"
     meta = {"lower": lower.name, "upper": upper.name}
-    return Motion(compute_frames(root_pos, root_quat, dof, lower.fps), lower.fps, name, lower.source, lower.loop and upper.loop, meta)
+    return Motion(
+        compute_frames(root_pos, root_quat, dof, lower.fps),
+        lower.fps,
+        name,
+        lower.source,
+        lower.loop and upper.loop,
+        meta,
+    )
 
 
 @lru_cache(maxsize=None)
@@ -239,5 +258,3 @@ def load_mplus(path: str | Path, cache_size: int = 512) -> MPlus:
 def mplus_from_dataset(dataset: Dataset, **pair_options) -> MPlus:
     """M+ straight from a loaded dataset (no index file)."""
     return MPlus(dataset, build_pairs(dataset, **pair_options))
-
-

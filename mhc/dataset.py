@@ -84,7 +84,9 @@ def load_dataset(path: str | Path) -> Dataset:
     frames = torch.from_numpy(arrays["frames"])
     starts, lengths = arrays["clip_start"], arrays["clip_length"]
     if frames.ndim != 2 or frames.shape[1] != LAYOUT.size or int(lengths.sum()) != frames.shape[0]:
-        raise ValueError(f"{path}: frames {tuple(frames.shape)} do not match the clip table ({int(lengths.sum())} frames)")
+        raise ValueError(
+            f"{path}: frames {tuple(frames.shape)} do not match the clip table ({int(lengths.sum())} frames)"
+        )
     meta = arrays.get("clip_meta", np.array(["{}"] * len(starts)))
     sources = arrays.get("clip_source", np.array([""] * len(starts)))
     motions = [

@@ -40,7 +40,9 @@ class Directive:
         if self.mask.shape == (LAYOUT.size,):
             self.mask = self.mask.expand_as(self.values).clone()
         if self.mask.shape != self.values.shape or self.mask.dtype != torch.bool:
-            raise ValueError(f"directive mask must be bool {tuple(self.values.shape)}, got {self.mask.dtype} {tuple(self.mask.shape)}")
+            raise ValueError(
+                f"directive mask must be bool {tuple(self.values.shape)}, got {self.mask.dtype} {tuple(self.mask.shape)}"
+            )
         if self.modality not in MODALITIES:
             raise ValueError(f"unknown modality {self.modality!r}; valid: {', '.join(MODALITIES)}")
 
@@ -86,7 +88,9 @@ def load_directive(path: str | Path) -> Directive:
     arrays = read_npz_checked(path, "directive", FORMAT_VERSION, REQUIRED_KEYS)
     values, mask = torch.from_numpy(arrays["values"]).float(), torch.from_numpy(arrays["mask"])
     if values.ndim != 2 or values.shape[1] != LAYOUT.size or mask.shape != values.shape or mask.dtype != torch.bool:
-        raise ValueError(f"{path}: values {tuple(values.shape)} and mask {tuple(mask.shape)} {mask.dtype} must both be (T, {LAYOUT.size}), mask bool")
+        raise ValueError(
+            f"{path}: values {tuple(values.shape)} and mask {tuple(mask.shape)} {mask.dtype} must both be (T, {LAYOUT.size}), mask bool"
+        )
     if values.shape[0] == 0:
         raise ValueError(f"{path}: zero frames")
     bad = mask & ~torch.isfinite(values)

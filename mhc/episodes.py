@@ -79,7 +79,11 @@ class EpisodeSampler:
         for i in range(n):
             self._fill_directive(directive[i], angle[i], pivot[i], target[i])
         flat = directive.view(n * self.length, -1)
-        yaw_frames(flat, *(torch.from_numpy(a).float().reshape(n * self.length, -1).squeeze(-1) for a in (angle, pivot, target)), inplace=True)
+        yaw_frames(
+            flat,
+            *(torch.from_numpy(a).float().reshape(n * self.length, -1).squeeze(-1) for a in (angle, pivot, target)),
+            inplace=True,
+        )
         init, fallen = self._initial_states(n, directive[:, 0, _ROOT_XY])
         mask, preset = self.masks.sample(n, self.generator)
         return EpisodeBatch(init, directive, mask, preset, fallen)
@@ -99,7 +103,11 @@ class EpisodeSampler:
             xy = self._root_xy(motion)[[start, start + count - 1]]
             a = float(turns[k % 8])
             goal = xy[0] if end_xy is None else end_xy
-            angle[filled : filled + count], pivot[filled : filled + count], target[filled : filled + count] = a, xy[0], goal
+            angle[filled : filled + count], pivot[filled : filled + count], target[filled : filled + count] = (
+                a,
+                xy[0],
+                goal,
+            )
             c, s = math.cos(a), math.sin(a)
             d = xy[1] - xy[0]
             end_xy = np.array((c * d[0] - s * d[1], s * d[0] + c * d[1])) + goal
@@ -128,7 +136,9 @@ class EpisodeSampler:
         angle = torch.from_numpy(self.rng.uniform(0.0, 2.0 * math.pi, n)).float()
         return yaw_frames(states, angle, states[:, _ROOT_XY], start_xy), fallen
 
-    def evaluation(self, entry: int, start: int = 0, mask: str | torch.Tensor = "full", length: int | None = None) -> EpisodeBatch:
+    def evaluation(
+        self, entry: int, start: int = 0, mask: str | torch.Tensor = "full", length: int | None = None
+    ) -> EpisodeBatch:
         """One episode with no randomness: M+ entry `entry` (a clip, or a pair for combine) from frame `start`,
         its first frame as the initial state. Looping clips are extended to `length`; others are cut at their end."""
         motion = self.mplus.get(entry)
@@ -139,4 +149,6 @@ class EpisodeSampler:
             motion = loop_to_length(motion, start + length)
         frames = motion.frames[start : start + length]
         m = preset_mask(mask) if isinstance(mask, str) else mask
-        return EpisodeBatch(frames[:1].clone(), frames[None].clone(), m[None].clone(), torch.tensor([-1]), torch.tensor([False]))
+        return EpisodeBatch(
+            frames[:1].clone(), frames[None].clone(), m[None].clone(), torch.tensor([-1]), torch.tensor([False])
+        )

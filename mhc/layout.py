@@ -144,7 +144,9 @@ class Layout:
 
     def describe(self) -> list[dict]:
         """The layout as plain data (stored in files so readers need no mhc)."""
-        return [{"name": c.name, "shape": list(c.shape), "group": c.group, "start": c.start} for c in self.channels.values()]
+        return [
+            {"name": c.name, "shape": list(c.shape), "group": c.group, "start": c.start} for c in self.channels.values()
+        ]
 
 
 LAYOUT = Layout()

@@ -10,7 +10,13 @@ from dataclasses import dataclass, field
 
 import torch
 
-from mhc.kinematics import dof_index_groups, dof_to_joint_quat, forward_kinematics, joint_quat_to_dof, lowest_geometry_height
+from mhc.kinematics import (
+    dof_index_groups,
+    dof_to_joint_quat,
+    forward_kinematics,
+    joint_quat_to_dof,
+    lowest_geometry_height,
+)
 from mhc.layout import LAYOUT
 from mhc.rotations import (
     heading_angle,
@@ -106,7 +112,9 @@ class Motion:
         root_pos[:, 2] += shift
         info = self._info()
         info["meta"] = {**self.meta, "ground_shift_m": float(shift)}
-        return Motion(compute_frames(root_pos, self.channel("root_quat"), self.channel("dof_pos"), self.fps), self.fps, **info)
+        return Motion(
+            compute_frames(root_pos, self.channel("root_quat"), self.channel("dof_pos"), self.fps), self.fps, **info
+        )
 
     def cropped(self, start: int, end: int | None = None) -> Motion:
         """Frames [start, end) as a new motion (velocities recomputed at the new ends)."""
@@ -130,7 +138,9 @@ class Motion:
 
 def lowest_height(motion: Motion) -> torch.Tensor:
     """Height (T,) of the lowest collision-geometry point in every frame."""
-    body_pos, body_quat = forward_kinematics(motion.channel("root_pos"), motion.channel("root_quat"), motion.joint_quat())
+    body_pos, body_quat = forward_kinematics(
+        motion.channel("root_pos"), motion.channel("root_quat"), motion.joint_quat()
+    )
     return lowest_geometry_height(body_pos, body_quat)
 
 

@@ -79,9 +79,15 @@ def load_manifest(path: str | Path) -> list[ClipSpec]:
         if not isinstance(clip, dict) or "path" not in clip:
             raise ValueError(f"{path}: clip {i} needs a 'path'")
         frames = tuple(clip["frames"]) if clip.get("frames") is not None else None
-        if frames is not None and (len(frames) != 2 or frames[0] < 0 or (frames[1] is not None and frames[1] <= frames[0])):
-            raise ValueError(f"{path}: clip {i} frames must be [start, end) with 0 <= start < end, got {clip['frames']}")
-        specs.append(ClipSpec(root / clip["path"], float(clip.get("weight", 1.0)), frames, clip.get("format"), clip.get("name")))
+        if frames is not None and (
+            len(frames) != 2 or frames[0] < 0 or (frames[1] is not None and frames[1] <= frames[0])
+        ):
+            raise ValueError(
+                f"{path}: clip {i} frames must be [start, end) with 0 <= start < end, got {clip['frames']}"
+            )
+        specs.append(
+            ClipSpec(root / clip["path"], float(clip.get("weight", 1.0)), frames, clip.get("format"), clip.get("name"))
+        )
     return specs
 
 
@@ -101,7 +107,9 @@ def expand_inputs(inputs: list[str], format: str | None = None) -> list[ClipSpec
         if path.suffix in (".yaml", ".yml"):
             specs += load_manifest(resolve_manifest(item))
         elif path.is_dir():
-            specs += [ClipSpec(p, format=format) for p in sorted(path.rglob("*")) if p.is_file() and _looks_like_motion(p)]
+            specs += [
+                ClipSpec(p, format=format) for p in sorted(path.rglob("*")) if p.is_file() and _looks_like_motion(p)
+            ]
         elif any(ch in item for ch in "*?["):
             matches = sorted(Path(p) for p in glob.glob(item, recursive=True))
             if not matches:
@@ -118,7 +126,9 @@ def import_clip(spec: ClipSpec, ground_align: bool = True, **options) -> Motion:
     if spec.frames is not None:
         start, end = spec.frames
         if start >= motion.num_frames:
-            raise MotionFormatError(spec.path, f"frames [{start}, {end}) start past the clip's {motion.num_frames} frames")
+            raise MotionFormatError(
+                spec.path, f"frames [{start}, {end}) start past the clip's {motion.num_frames} frames"
+            )
         motion = motion.cropped(start, end)
     if ground_align:
         motion = motion.ground_aligned()
@@ -171,4 +181,6 @@ def _report(motion: Motion, elapsed: float) -> ClipReport:
     shift = motion.meta.get("ground_shift_m", 0.0)
     if abs(shift) > 0.05:
         warnings.append(f"moved {shift * 100:+.0f} cm to the ground")
-    return ClipReport(motion.name, motion.source, motion.num_frames, motion.duration, error, warnings, import_seconds=elapsed)
+    return ClipReport(
+        motion.name, motion.source, motion.num_frames, motion.duration, error, warnings, import_seconds=elapsed
+    )

@@ -19,7 +19,9 @@ BODY_WEIGHTS = {"pelvis": 4.0}
 
 
 def _leg_length(positions: torch.Tensor, hip: int, knee: int, ankle: int) -> torch.Tensor:
-    return ((positions[:, hip] - positions[:, knee]).norm(dim=-1) + (positions[:, knee] - positions[:, ankle]).norm(dim=-1)).median()
+    return (
+        (positions[:, hip] - positions[:, knee]).norm(dim=-1) + (positions[:, knee] - positions[:, ankle]).norm(dim=-1)
+    ).median()
 
 
 def body_scale(source_m: torch.Tensor, names: list[str], joint_map: JointMap) -> float:

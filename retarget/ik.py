@@ -72,7 +72,9 @@ def solve_ik(
     hinge_dofs, lower, upper = _hinge_limits()
     optimiser = torch.optim.Adam([root_pos, root_delta, dof], lr=lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, iterations, eta_min=lr * 0.02)
-    total_weight = body_weights.sum() + spec.NUM_BODIES + 2 * (point_weights.sum() if point_weights is not None else 0.0)
+    total_weight = (
+        body_weights.sum() + spec.NUM_BODIES + 2 * (point_weights.sum() if point_weights is not None else 0.0)
+    )
 
     parents = list(spec.PARENTS[1:])
     bone_length = body_offsets().norm(dim=-1)[1:]
@@ -90,7 +92,9 @@ def solve_ik(
             offsets = quat_rotate(body_quat[:, point_bodies], point_offsets.expand(num_frames, -1, -1))
             pts = body_pos[:, point_bodies] + offsets
             errors.append(position_weight * (pts - point_targets).square().sum(-1) * point_weights)
-            errors.append((_unit(offsets) - point_dirs).square().sum(-1) * point_offsets.norm(dim=-1) ** 2 * point_weights)
+            errors.append(
+                (_unit(offsets) - point_dirs).square().sum(-1) * point_offsets.norm(dim=-1) ** 2 * point_weights
+            )
         return torch.cat(errors, dim=1), body_pos, root_quat
 
     for _ in range(iterations):

@@ -57,7 +57,8 @@ def parse_map(path: Path) -> JointMap:
     if missing or unknown:
         raise ValueError(f"{path}: joint map must name all 15 bodies (missing {missing}, unknown {unknown})")
     points = tuple(
-        PointTarget(p["body"], tuple(p["offset"]), p["source"], float(p.get("weight", 1.0))) for p in doc.get("points", [])
+        PointTarget(p["body"], tuple(p["offset"]), p["source"], float(p.get("weight", 1.0)))
+        for p in doc.get("points", [])
     )
     for p in points:
         spec.body_index(p.body)

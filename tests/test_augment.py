@@ -13,8 +13,14 @@ from mhc.dataset import save_dataset
 from mhc.humanoid import spec
 from mhc.rotations import quat_rotate, yaw_quat
 
-LOWER_BODIES = [spec.body_index(b) for b in ("pelvis", "right_thigh", "right_shin", "right_foot", "left_thigh", "left_shin", "left_foot")]
-UPPER_BODIES = [spec.body_index(b) for b in ("torso", "head", "right_upper_arm", "right_lower_arm", "left_upper_arm", "left_lower_arm")]
+LOWER_BODIES = [
+    spec.body_index(b)
+    for b in ("pelvis", "right_thigh", "right_shin", "right_foot", "left_thigh", "left_shin", "left_foot")
+]
+UPPER_BODIES = [
+    spec.body_index(b)
+    for b in ("torso", "head", "right_upper_arm", "right_lower_arm", "left_upper_arm", "left_lower_arm")
+]
 
 
 def test_combining_a_clip_with_itself_gives_it_back(deepmimic_dataset):
@@ -29,7 +35,9 @@ def test_combined_clip_takes_legs_from_a_and_arms_from_b(deepmimic_dataset):
     walk_long = loop_to_length(walk, both.num_frames)
     rel = lambda m: m.channel("global_pos") - m.channel("root_pos")[:, None]  # noqa: E731
     assert torch.allclose(rel(both)[:, LOWER_BODIES], rel(walk_long)[:, LOWER_BODIES], atol=1e-5)
-    assert torch.allclose(both.channel("joint_rot6d")[:, UPPER_BODIES], punch.channel("joint_rot6d")[:, UPPER_BODIES], atol=1e-6)
+    assert torch.allclose(
+        both.channel("joint_rot6d")[:, UPPER_BODIES], punch.channel("joint_rot6d")[:, UPPER_BODIES], atol=1e-6
+    )
     assert len(LOWER_DOFS) == 2 * (3 + 1 + 3)  # hip, knee, ankle per leg
 
 
@@ -84,7 +92,9 @@ def test_pair_index_counts_exclusions_and_file(tmp_path, deepmimic_dataset):
     combos = [(names[a], names[b]) for a, b in zip(index.lower, index.upper) if a != b]
     assert not any("getup" in a or "crawl" in a or "roll" in a for a, _ in combos)
     sampled = build_pairs(deepmimic_dataset, pairs=20, seed=3)
-    assert len(sampled.lower) == n + 20 and (sampled.lower == build_pairs(deepmimic_dataset, pairs=20, seed=3).lower).all()
+    assert (
+        len(sampled.lower) == n + 20 and (sampled.lower == build_pairs(deepmimic_dataset, pairs=20, seed=3).lower).all()
+    )
     save_dataset(tmp_path / "d.npz", deepmimic_dataset)
     save_mplus(tmp_path / "m.npz", tmp_path / "d.npz", sampled)
     mplus = load_mplus(tmp_path / "m.npz", cache_size=4)

@@ -16,7 +16,9 @@ from tests.conftest import REPO, shared_file
 
 def mhc(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    result = subprocess.run([sys.executable, "-m", "cli.main", *args], capture_output=True, text=True, env=env, cwd=REPO)
+    result = subprocess.run(
+        [sys.executable, "-m", "cli.main", *args], capture_output=True, text=True, env=env, cwd=REPO
+    )
     if check and result.returncode != 0:
         raise AssertionError(f"mhc {' '.join(args)} exited {result.returncode}: {result.stderr}")
     return result
@@ -83,7 +85,9 @@ def test_prepare_every_shared_mocap_file(tmp_path):
 def test_augment_and_render_a_combination(tmp_path):
     data = tmp_path / "d.npz"
     mhc("prepare-data", "--dataset", "deepmimic", "-o", str(data))
-    summary = json.loads(mhc("augment", str(data), "-o", str(tmp_path / "m.npz"), "--exclude-lower", "*getup*", "--json").stdout)
+    summary = json.loads(
+        mhc("augment", str(data), "-o", str(tmp_path / "m.npz"), "--exclude-lower", "*getup*", "--json").stdout
+    )
     assert summary["clips"] == 15 and summary["entries"] == 15 + 13 * 14  # 2 getup clips give no legs
     assert summary["materialised_bytes"] == summary["frames"] * 347 * 4
     out = tmp_path / "walk_punch.mp4"

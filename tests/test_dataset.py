@@ -10,7 +10,6 @@ import torch
 
 from mhc.dataset import Dataset, load_dataset, save_dataset
 from mhc.formats import read_motion
-from mhc.layout import LAYOUT
 from tests.conftest import DEEPMIMIC_DIR
 
 
@@ -37,7 +36,9 @@ def test_readable_with_numpy_alone(tmp_path, two_clips):
         assert kick.shape == (47, 15, 3) and list(data["body_names"])[:2] == ["pelvis", "torso"]
         layout = {c["name"]: c for c in json.loads(str(data["layout"]))}
         g = layout["global_pos"]
-        assert np.array_equal(data["frames"][start : start + length, g["start"] : g["start"] + 45].reshape(-1, 15, 3), kick)
+        assert np.array_equal(
+            data["frames"][start : start + length, g["start"] : g["start"] + 45].reshape(-1, 15, 3), kick
+        )
 
 
 def test_bad_dataset_files(tmp_path, two_clips):
@@ -58,6 +59,7 @@ def test_bad_dataset_files(tmp_path, two_clips):
 
 def test_failed_write_leaves_nothing(tmp_path, two_clips, monkeypatch):
     """If writing dies half-way, neither the target nor a temporary file is left behind."""
+
     def explode(*args, **kwargs):
         raise OSError("disk full")
 

@@ -47,7 +47,10 @@ def _arrays(tmp_path, walk) -> dict:
         (lambda a: a.update(format_version=np.array("mhc-directive-0")), "version mhc-directive-0"),
         (lambda a: a.pop("mask"), "missing keys"),
         (lambda a: a.update(mask=a["mask"][:, :10]), "must both be"),
-        (lambda a: a["values"].__setitem__((3, LAYOUT.indices("root_pos")[0]), np.nan), "non-finite selected value in channel root_pos at frame 3"),
+        (
+            lambda a: a["values"].__setitem__((3, LAYOUT.indices("root_pos")[0]), np.nan),
+            "non-finite selected value in channel root_pos at frame 3",
+        ),
     ],
 )
 def test_bad_directive_files(tmp_path, walk, edit, problem):

@@ -60,7 +60,10 @@ def test_sim_model_has_spherical_joints_and_the_spec_masses():
         assert kinds["torso"] == p.JOINT_SPHERICAL and kinds["right_shin"] == p.JOINT_REVOLUTE
         assert kinds["right_hand"] == p.JOINT_FIXED
         masses = [p.getDynamicsInfo(humanoid.id, -1, physicsClientId=client)[0]]
-        masses += [p.getDynamicsInfo(humanoid.id, j, physicsClientId=client)[0] for j in sorted(humanoid.joint_of_body.values())]
+        masses += [
+            p.getDynamicsInfo(humanoid.id, j, physicsClientId=client)[0]
+            for j in sorted(humanoid.joint_of_body.values())
+        ]
         assert sum(masses) == pytest.approx(spec.total_mass(), rel=1e-6)
     finally:
         p.disconnect(client)
@@ -84,7 +87,9 @@ def test_dof_round_trips_through_quaternions_and_urdf_angles():
 
 def test_zero_pose_places_bodies_at_summed_offsets():
     """Hand-computed: at the zero pose every body sits at the sum of the offsets down its chain."""
-    pos, _ = K.forward_kinematics(torch.zeros(1, 3), torch.tensor([[0.0, 0, 0, 1]]), K.dof_to_joint_quat(torch.zeros(1, 28)))
+    pos, _ = K.forward_kinematics(
+        torch.zeros(1, 3), torch.tensor([[0.0, 0, 0, 1]]), K.dof_to_joint_quat(torch.zeros(1, 28))
+    )
     right_hand = np.array([-0.02405, -0.18311, 0.236151 + 0.2435 - 0.274788 - 0.258947])
     left_foot = np.array([0.0, 0.084887, -0.421546 - 0.40987])
     assert np.allclose(pos[0, spec.body_index("right_hand")].numpy(), right_hand, atol=1e-6)
@@ -93,7 +98,9 @@ def test_zero_pose_places_bodies_at_summed_offsets():
 
 def test_lowest_geometry_height_of_the_zero_pose():
     """Hand-computed: standing at the zero pose, the foot box bottom is 0.0225 + 0.0275 below the ankle."""
-    pos, quat = K.forward_kinematics(torch.zeros(1, 3), torch.tensor([[0.0, 0, 0, 1]]), K.dof_to_joint_quat(torch.zeros(1, 28)))
+    pos, quat = K.forward_kinematics(
+        torch.zeros(1, 3), torch.tensor([[0.0, 0, 0, 1]]), K.dof_to_joint_quat(torch.zeros(1, 28))
+    )
     expected = -(0.421546 + 0.40987) - 0.0225 - 0.0275
     assert K.lowest_geometry_height(pos, quat).item() == pytest.approx(expected, abs=1e-6)
 

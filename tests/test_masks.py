@@ -16,11 +16,22 @@ def _selected_channels(mask: torch.Tensor) -> set[str]:
 
 def test_presets_select_what_each_modality_gives():
     assert _selected_channels(preset_mask("keypoints")) == {"global_pos"}
-    assert _selected_channels(preset_mask("proprio")) == {"root_pos", "root_quat", "root_rot6d", "root_lin_vel", "root_ang_vel", "root_heading", "joint_rot6d"}
+    assert _selected_channels(preset_mask("proprio")) == {
+        "root_pos",
+        "root_quat",
+        "root_rot6d",
+        "root_lin_vel",
+        "root_ang_vel",
+        "root_heading",
+        "joint_rot6d",
+    }
     assert _selected_channels(preset_mask("full")) == _selected_channels(preset_mask("proprio")) | {"local_pos"}
     joystick = preset_mask("root")
     assert joystick.sum() == 5  # vx, vy, heading (cos, sin), height
-    assert joystick[LAYOUT.indices("root_pos", components=[2])].all() and not joystick[LAYOUT.indices("root_pos", components=[0])].any()
+    assert (
+        joystick[LAYOUT.indices("root_pos", components=[2])].all()
+        and not joystick[LAYOUT.indices("root_pos", components=[0])].any()
+    )
     vr = LAYOUT.view(preset_mask("vr"), "global_pos").any(-1)
     assert [spec.BODY_NAMES[i] for i in vr.nonzero().flatten()] == ["head", "right_hand", "left_hand"]
     assert LAYOUT.view(preset_mask("vr"), "global_rot6d").any(-1).sum() == 3
@@ -54,7 +65,9 @@ def test_sampler_follows_the_paper_recipe():
     expected_masked = 0.5 * (1 - 1 / 30)
     assert abs(joint_masked.float().mean().item() - expected_masked) < 0.02
     assert abs((spec.NUM_BODIES - visible[joint_masked]).mean().item() - 7.75) < 0.3  # E[count | count > 0]
-    assert torch.equal(LAYOUT.view(masks, "root_heading")[preset == 0].all(-1), torch.ones(int((preset == 0).sum()), dtype=torch.bool))
+    assert torch.equal(
+        LAYOUT.view(masks, "root_heading")[preset == 0].all(-1), torch.ones(int((preset == 0).sum()), dtype=torch.bool)
+    )
 
 
 def test_sampler_validates_its_pool():

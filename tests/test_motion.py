@@ -20,7 +20,9 @@ def walk() -> Motion:
 
 def test_layout_is_named_and_contiguous():
     assert LAYOUT.size == sum(c.size for c in LAYOUT.channels.values()) == 347
-    assert LAYOUT.indices("global_pos", bodies=["torso"]) == list(range(LAYOUT.channel("global_pos").start + 3, LAYOUT.channel("global_pos").start + 6))
+    assert LAYOUT.indices("global_pos", bodies=["torso"]) == list(
+        range(LAYOUT.channel("global_pos").start + 3, LAYOUT.channel("global_pos").start + 6)
+    )
     with pytest.raises(ValueError, match="valid channels"):
         LAYOUT.channel("nope")
 
@@ -68,7 +70,9 @@ def test_ground_alignment_puts_lowest_geometry_at_zero(walk):
 
 
 def test_global_positions_come_from_fk(walk):
-    pos, _ = forward_kinematics(walk.channel("root_pos"), walk.channel("root_quat"), dof_to_joint_quat(walk.channel("dof_pos")))
+    pos, _ = forward_kinematics(
+        walk.channel("root_pos"), walk.channel("root_quat"), dof_to_joint_quat(walk.channel("dof_pos"))
+    )
     assert torch.allclose(pos, walk.channel("global_pos"), atol=1e-6)
 
 

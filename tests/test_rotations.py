@@ -21,7 +21,9 @@ def test_matrix_euler_exp_map_and_product_match_scipy():
     from_euler = R.quat_from_euler_xyz(torch.from_numpy(ref.as_euler("XYZ")))  # scipy "XYZ" = intrinsic x, y, z
     assert np.allclose(R.quat_to_matrix(from_euler).numpy(), ref.as_matrix(), atol=1e-9)
     q2 = _quats(seed=1)
-    assert np.allclose(R.quat_to_matrix(R.quat_mul(q, q2)).numpy(), (ref * Rotation.from_quat(q2.numpy())).as_matrix(), atol=1e-12)
+    assert np.allclose(
+        R.quat_to_matrix(R.quat_mul(q, q2)).numpy(), (ref * Rotation.from_quat(q2.numpy())).as_matrix(), atol=1e-12
+    )
 
 
 def test_matrix_to_quat_and_6d_round_trip():

@@ -29,7 +29,9 @@ def detect_format(path: str | Path) -> str:
     for name, (_, suffixes) in READERS.items():
         if suffix in suffixes:
             return name
-    raise MotionFormatError(path, f"unknown motion format {suffix!r}; known: {', '.join(MOTION_SUFFIXES)} (or pass --format)")
+    raise MotionFormatError(
+        path, f"unknown motion format {suffix!r}; known: {', '.join(MOTION_SUFFIXES)} (or pass --format)"
+    )
 
 
 def read_motion(path: str | Path, format: str | None = None, **options) -> Motion:

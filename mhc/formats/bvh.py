@@ -101,9 +101,12 @@ def _parse_motion(path, tokens: list[str], pos: int, joints: list[BvhJoint]) -> 
         raise MotionFormatError(path, f"frame time {frame_time} is not positive")
     if len(data) < num_frames * width:
         raise MotionFormatError(
-            path, f"truncated: {len(data)} values for {num_frames} frames x {width} channels ({len(data) // width} full frames)"
+            path,
+            f"truncated: {len(data)} values for {num_frames} frames x {width} channels ({len(data) // width} full frames)",
         )
-    values = torch.tensor([float(v) for v in data[: num_frames * width]], dtype=torch.float64).reshape(num_frames, width)
+    values = torch.tensor([float(v) for v in data[: num_frames * width]], dtype=torch.float64).reshape(
+        num_frames, width
+    )
     require_finite(path, "channel values", values)
     return BvhFile(joints, values, frame_time)
 
@@ -112,7 +115,9 @@ def to_source_motion(bvh: BvhFile, up_axis: str = "y", target_fps: float | None 
     """Joint positions (T, J, 3) in file units by FK over the BVH hierarchy, resampled to target_fps first."""
     num_frames = bvh.values.shape[0]
     skeleton = SourceSkeleton(
-        [j.name for j in bvh.joints], [j.parent for j in bvh.joints], torch.tensor([j.offset for j in bvh.joints], dtype=torch.float64)
+        [j.name for j in bvh.joints],
+        [j.parent for j in bvh.joints],
+        torch.tensor([j.offset for j in bvh.joints], dtype=torch.float64),
     )
     local_quat = quat_identity((num_frames, len(bvh.joints)), dtype=torch.float64)
     local_trans = skeleton.offsets.expand(num_frames, -1, -1).clone()

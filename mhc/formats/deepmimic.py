@@ -43,7 +43,9 @@ def parse_frames(path: str | Path) -> tuple[torch.Tensor, bool]:
     bad = next((i for i, r in enumerate(rows) if not isinstance(r, list) or len(r) != FRAME_WIDTH), None)
     if bad is not None:
         width = len(rows[bad]) if isinstance(rows[bad], list) else "?"
-        raise MotionFormatError(path, f"frame {bad} has {width} values, expected {FRAME_WIDTH} for the 15-body humanoid")
+        raise MotionFormatError(
+            path, f"frame {bad} has {width} values, expected {FRAME_WIDTH} for the 15-body humanoid"
+        )
     try:
         table = torch.tensor(rows, dtype=torch.float64)
     except (TypeError, ValueError) as exc:

@@ -64,7 +64,9 @@ def read(path: str | Path, retarget_map: str | None = None) -> Motion:
     if rotation.shape[0] == 0:
         raise MotionFormatError(path, "zero frames")
     if root_translation.shape != (rotation.shape[0], 3):
-        raise MotionFormatError(path, f"root_translation has shape {root_translation.shape}, expected ({rotation.shape[0]}, 3)")
+        raise MotionFormatError(
+            path, f"root_translation has shape {root_translation.shape}, expected ({rotation.shape[0]}, 3)"
+        )
     local_quat = quat_normalize(torch.from_numpy(rotation))
     root_pos = torch.from_numpy(root_translation)
     require_finite(path, "rotation", local_quat)
@@ -83,7 +85,9 @@ def read(path: str | Path, retarget_map: str | None = None) -> Motion:
     skeleton = SourceSkeleton(names, parents, torch.from_numpy(offsets))
     i0, w = resample_weights(root_pos.shape[0], fps, TARGET_FPS)
     positions = skeleton.forward_kinematics(lerp_frames(root_pos, i0, w), slerp_frames(local_quat, i0, w))
-    source = SourceMotion(names, positions, TARGET_FPS if root_pos.shape[0] > 1 else fps, up_axis="z", skeleton=skeleton)
+    source = SourceMotion(
+        names, positions, TARGET_FPS if root_pos.shape[0] > 1 else fps, up_axis="z", skeleton=skeleton
+    )
     motion = retarget_motion(source, retarget_map, path=path)
     motion.name, motion.source = info["name"], info["source"]
     motion.meta.update(meta)

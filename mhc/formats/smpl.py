@@ -37,7 +37,10 @@ def _load_params(path: Path) -> tuple[np.ndarray, np.ndarray, float, str]:
     except Exception as exc:  # pickle and zip raise many types for a corrupt file
         raise MotionFormatError(path, f"not an SMPL parameter file ({type(exc).__name__}: {exc})") from None
     if not isinstance(doc, dict) or any(k not in doc for k in keys):
-        raise MotionFormatError(path, f"missing SMPL keys {list(keys)} (found {sorted(doc) if isinstance(doc, dict) else type(doc).__name__})")
+        raise MotionFormatError(
+            path,
+            f"missing SMPL keys {list(keys)} (found {sorted(doc) if isinstance(doc, dict) else type(doc).__name__})",
+        )
     poses, trans = np.asarray(doc[keys[0]], dtype=np.float64), np.asarray(doc[keys[1]], dtype=np.float64)
     if path.suffix == ".pkl":
         return poses, trans / float(np.ravel(doc.get("smpl_scaling", [1.0]))[0]), AISTPP_FPS, "y"

@@ -38,10 +38,7 @@ def _rpy_aligning_z(direction: np.ndarray) -> tuple[float, float, float]:
 
 
 def _shape(tag: str, xyz, rpy, geometry: str) -> str:
-    return (
-        f'    <{tag}><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/>'
-        f"<geometry>{geometry}</geometry></{tag}>\n"
-    )
+    return f'    <{tag}><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/><geometry>{geometry}</geometry></{tag}>\n'
 
 
 def _geom_xml(g: spec.Geom, native_capsule: bool) -> str:
@@ -113,7 +110,9 @@ def _joints_kinematic(joint: spec.Joint, parent: str, offset) -> str:
             xml += _tiny_link(child)
         axis = np.eye(3)[k]
         limit = (joint.lower[k], joint.upper[k], joint.effort)
-        xml += _joint_xml(f"{joint.name}_{axis_name}", "revolute", prev, child, offset if k == 0 else (0, 0, 0), axis, limit)
+        xml += _joint_xml(
+            f"{joint.name}_{axis_name}", "revolute", prev, child, offset if k == 0 else (0, 0, 0), axis, limit
+        )
         prev = child
     return xml
 

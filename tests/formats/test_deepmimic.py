@@ -30,7 +30,10 @@ def bullet_humanoid():
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     robot = p.loadURDF("humanoid/humanoid.urdf", globalScaling=0.25, useFixedBase=True,
                        flags=p.URDF_MAINTAIN_LINK_ORDER, physicsClientId=client)  # fmt: skip
-    joints = {p.getJointInfo(robot, j, physicsClientId=client)[12].decode(): j for j in range(p.getNumJoints(robot, physicsClientId=client))}
+    joints = {
+        p.getJointInfo(robot, j, physicsClientId=client)[12].decode(): j
+        for j in range(p.getNumJoints(robot, physicsClientId=client))
+    }
     yield client, robot, joints
     p.disconnect(client)
 

@@ -41,7 +41,9 @@ def test_global_positions_match_the_file_skeleton(clip):
     import torch
 
     rot = torch.from_numpy(np.asarray(data["rotation"]["arr"], dtype=np.float64))
-    same_rate = Motion.from_pose(torch.from_numpy(data["root_translation"]["arr"]), rot[:, 0], rot, fps=data["fps"], target_fps=None)
+    same_rate = Motion.from_pose(
+        torch.from_numpy(data["root_translation"]["arr"]), rot[:, 0], rot, fps=data["fps"], target_fps=None
+    )
     order = [names.index(b) for b in spec.BODY_NAMES]
     assert np.abs(same_rate.channel("global_pos").numpy() - reference[:, order]).max() < 1e-3
     assert ours.fps == 30.0
@@ -54,14 +56,20 @@ def test_sword_and_shield_variant_drops_the_extra_bodies(tmp_path):
     names = list(tree["node_names"])
     # The 17-body layout: sword under right_hand, shield under left_lower_arm, with a wrist rotation on right_hand.
     names17 = names + ["sword", "shield"]
-    parents17 = np.concatenate([tree["parent_indices"]["arr"], [names.index("right_hand"), names.index("left_lower_arm")]])
+    parents17 = np.concatenate(
+        [tree["parent_indices"]["arr"], [names.index("right_hand"), names.index("left_lower_arm")]]
+    )
     offsets17 = np.concatenate([tree["local_translation"]["arr"], [[0.1, 0, 0], [0, 0.05, -0.1]]]).astype(np.float32)
     rot = data["rotation"]["arr"]
     rot17 = np.concatenate([rot, np.tile([[0.0, 0.0, 0.0, 1.0]], (rot.shape[0], 2, 1))], axis=1).astype(np.float32)
     rot17[:, names.index("right_hand")] = Rotation.from_euler("x", 0.7).as_quat()
     variant = dict(data)
     variant["rotation"] = {"arr": rot17}
-    variant["skeleton_tree"] = {"node_names": names17, "parent_indices": {"arr": parents17}, "local_translation": {"arr": offsets17}}
+    variant["skeleton_tree"] = {
+        "node_names": names17,
+        "parent_indices": {"arr": parents17},
+        "local_translation": {"arr": offsets17},
+    }
     path = tmp_path / "sword_shield.npy"
     np.save(path, variant, allow_pickle=True)
     ours, plain = read_motion(path), read_motion(shared_file("mocap", "ase_poselib", "amp_humanoid_walk.npy"))
