@@ -144,8 +144,15 @@ def lowest_height(motion: Motion) -> torch.Tensor:
     return lowest_geometry_height(body_pos, body_quat)
 
 
-def compute_frames(root_pos: torch.Tensor, root_quat: torch.Tensor, dof_pos: torch.Tensor, fps: float) -> torch.Tensor:
-    """Frames (T, F) from root positions (T, 3), root rotations (T, 4) xyzw and DoF positions (T, D)."""
+def compute_frames(
+    root_pos: torch.Tensor, root_quat: torch.Tensor, dof_pos: torch.Tensor, fps: float,
+    velocities: dict[str, torch.Tensor] | None = None,
+) -> torch.Tensor:  # fmt: skip
+    """Frames (T, F) from root positions (T, 3), root rotations (T, 4) xyzw and DoF positions (T, D).
+
+    Velocities are finite differences over T, unless `velocities` gives root_lin_vel (T, 3), root_ang_vel (T, 3)
+    and dof_vel (T, D) (a simulator's state, where T is a batch of humanoids rather than time).
+    """
     if root_pos.shape[0] == 0:
         raise ValueError("a motion needs at least one frame")
     joint_quat = dof_to_joint_quat(dof_pos)
@@ -159,11 +166,11 @@ def compute_frames(root_pos: torch.Tensor, root_quat: torch.Tensor, dof_pos: tor
         "root_pos": root_pos,
         "root_quat": root_quat,
         "root_rot6d": quat_to_rot6d(root_quat),
-        "root_lin_vel": finite_difference(root_pos, fps),
-        "root_ang_vel": world_angular_velocity(root_quat, fps),
+        "root_lin_vel": finite_difference(root_pos, fps) if velocities is None else velocities["root_lin_vel"],
+        "root_ang_vel": world_angular_velocity(root_quat, fps) if velocities is None else velocities["root_ang_vel"],
         "root_heading": torch.stack((torch.cos(yaw), torch.sin(yaw)), dim=-1),
         "dof_pos": dof_pos,
-        "dof_vel": dof_velocity(dof_pos, joint_quat, fps),
+        "dof_vel": dof_velocity(dof_pos, joint_quat, fps) if velocities is None else velocities["dof_vel"],
         "joint_rot6d": quat_to_rot6d(local_rot),
         "local_pos": quat_rotate(heading_inv, body_pos - root_pos[:, None]),
         "global_pos": body_pos,

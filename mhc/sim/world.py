@@ -1,0 +1,214 @@
+"""One PyBullet client holding a ground plane and N humanoids that do not collide with each other.
+
+Control: STABLE_PD_CONTROL toward per-joint targets (quaternions for spherical joints, angles for hinges),
+re-sent before every physics step (sent once, PyBullet drops it after the step and the humanoid goes limp).
+All state goes in and out as numpy arrays (N, ...) so the env can batch the rest in torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+from mhc.humanoid import spec
+from mhc.sim.humanoid import BulletHumanoid
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Physics settings: physics_hz steps per second, control_hz actions per second (physics_hz / control_hz
+    substeps each), the solver's iterations, and a scale on the spec's PD gains."""
+
+    physics_hz: float = 60.0
+    control_hz: float = 30.0
+    solver_iterations: int = 10
+    gain_scale: float = 1.0
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        ratio = self.physics_hz / self.control_hz
+        if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+            raise ValueError(f"physics_hz {self.physics_hz} must be a whole multiple of control_hz {self.control_hz}")
+        return int(round(ratio))
+
+
+@dataclass
+class SimState:
+    """Humanoid states (N, ...): root_pos (3), root_quat (4) xyzw, root_lin_vel (3), root_ang_vel (3) world;
+    joint_quat (J, 4) local rotations; dof_vel (D) in the layout's convention."""
+
+    root_pos: np.ndarray
+    root_quat: np.ndarray
+    root_lin_vel: np.ndarray
+    root_ang_vel: np.ndarray
+    joint_quat: np.ndarray
+    dof_vel: np.ndarray
+
+
+class BulletWorld:
+    """N humanoids in one PyBullet DIRECT client."""
+
+    def __init__(self, num_humanoids: int, config: PhysicsConfig = PhysicsConfig()):
+        self.config = config
+        self.client = p.connect(p.DIRECT)
+        c = self.client
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setTimeStep(1.0 / config.physics_hz, physicsClientId=c)
+        p.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations, physicsClientId=c)
+        self.plane = p.loadURDF("plane.urdf", physicsClientId=c)
+        self.humanoids = [BulletHumanoid(c) for _ in range(num_humanoids)]
+        self._disable_cross_collisions()
+        first = self.humanoids[0]
+        order = sorted(first.joint_of_body.items(), key=lambda item: item[1])
+        self.bodies = [b for b, _ in order if first.kind_of_body[b] != p.JOINT_FIXED]  # actuated, in joint order
+        self.joints = [first.joint_of_body[b] for b in self.bodies]
+        self._gains()
+        # Stable PD reads targetVelocities; left out, PyBullet does not treat them as zero (measured: the
+        # hanging humanoid swings ~0.9 rad off its targets even at 240 Hz).
+        self.zero_velocity = [[0.0] * len(f) for f in self.max_force]
+        for h in self.humanoids:
+            self._release_default_motors(h)
+
+    def _disable_cross_collisions(self) -> None:
+        links = [-1] + sorted(self.humanoids[0].joint_of_body.values())
+        for i, a in enumerate(self.humanoids):
+            for b in self.humanoids[i + 1 :]:
+                for la in links:
+                    for lb in links:
+                        p.setCollisionFilterPair(a.id, b.id, la, lb, 0, physicsClientId=self.client)
+
+    def _gains(self) -> None:
+        self.kp, self.kd, self.max_force = [], [], []
+        for b in self.bodies:
+            joint = spec.joint_of_body(spec.BODY_NAMES[b])
+            self.kp.append(joint.kp * self.config.gain_scale)
+            self.kd.append(joint.kd * self.config.gain_scale)
+            self.max_force.append([joint.effort] * joint.num_dofs)
+
+    def _release_default_motors(self, h: BulletHumanoid) -> None:
+        """PyBullet starts every joint with a velocity motor; zero them so only stable PD acts."""
+        for b, j in zip(self.bodies, self.joints, strict=True):
+            if h.kind_of_body[b] == p.JOINT_SPHERICAL:
+                p.setJointMotorControlMultiDof(h.id, j, p.POSITION_CONTROL, [0, 0, 0, 1], targetVelocity=[0, 0, 0],
+                                               force=[0, 0, 0], physicsClientId=self.client)  # fmt: skip
+            else:
+                p.setJointMotorControl2(h.id, j, p.VELOCITY_CONTROL, force=0, physicsClientId=self.client)
+
+    def reset(self, index: int, state: SimState, row: int = 0) -> None:
+        """Put humanoid `index` in row `row` of `state` (pose and velocities)."""
+        h, c = self.humanoids[index], self.client
+        h.set_pose(state.root_pos[row], state.root_quat[row], state.joint_quat[row])
+        # PyBullet's base velocity is that of the base COM: v_com = v_pelvis + ω × (R · com)
+        rot = np.asarray(p.getMatrixFromQuaternion(state.root_quat[row].tolist())).reshape(3, 3)
+        omega = state.root_ang_vel[row]
+        v_com = state.root_lin_vel[row] + np.cross(omega, rot @ h.base_com)
+        p.resetBaseVelocity(h.id, v_com.tolist(), omega.tolist(), physicsClientId=c)
+        col = 0
+        for b, j in zip(self.bodies, self.joints, strict=True):
+            if h.kind_of_body[b] == p.JOINT_SPHERICAL:
+                q = state.joint_quat[row, b].tolist()
+                p.resetJointStateMultiDof(h.id, j, q, targetVelocity=state.dof_vel[row, col : col + 3].tolist(), physicsClientId=c)
+                col += 3
+            else:
+                q = state.joint_quat[row, b]
+                angle = 2.0 * np.arctan2(float(q[1]), float(q[3]))
+                p.resetJointState(h.id, j, angle, float(state.dof_vel[row, col]), physicsClientId=c)
+                col += 1
+
+    def step(self, joint_targets: np.ndarray) -> np.ndarray:
+        """Advance one control step toward targets (N, J, 4) local quaternions; returns |τ| summed (N,) per
+        physics step, averaged over the substeps (for the energy cost)."""
+        targets = [self._targets(joint_targets[i]) for i in range(len(self.humanoids))]
+        torque = np.zeros(len(self.humanoids))
+        for _ in range(self.config.substeps):
+            for h, tgt in zip(self.humanoids, targets, strict=True):
+                p.setJointMotorControlMultiDofArray(
+                    h.id, self.joints, p.STABLE_PD_CONTROL, targetPositions=tgt, targetVelocities=self.zero_velocity,
+                    positionGains=self.kp, velocityGains=self.kd, forces=self.max_force, physicsClientId=self.client,
+                )  # fmt: skip
+            p.stepSimulation(physicsClientId=self.client)
+            torque += self._applied_torque()
+        return torque / self.config.substeps
+
+    def _targets(self, joint_quat: np.ndarray) -> list[list[float]]:
+        out = []
+        for b in self.bodies:
+            q = joint_quat[b]
+            if self.humanoids[0].kind_of_body[b] == p.JOINT_SPHERICAL:
+                out.append(q.tolist())
+            else:
+                out.append([2.0 * float(np.arctan2(q[1], q[3]))])
+        return out
+
+    def _applied_torque(self) -> np.ndarray:
+        total = np.zeros(len(self.humanoids))
+        for i, h in enumerate(self.humanoids):
+            for state in p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=self.client):
+                total[i] += np.abs(state[3]).sum()
+        return total
+
+    def read_state(self) -> SimState:
+        """Every humanoid's state as numpy arrays (N, ...)."""
+        n, c = len(self.humanoids), self.client
+        out = SimState(np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n, 3)),
+                       np.tile([0.0, 0.0, 0.0, 1.0], (n, spec.NUM_BODIES, 1)), np.zeros((n, spec.NUM_DOFS)))  # fmt: skip
+        for i, h in enumerate(self.humanoids):
+            base, quat = p.getBasePositionAndOrientation(h.id, physicsClientId=c)
+            rot = np.asarray(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+            out.root_pos[i] = np.asarray(base) - rot @ h.base_com
+            out.root_quat[i] = quat
+            lin, ang = p.getBaseVelocity(h.id, physicsClientId=c)
+            out.root_ang_vel[i] = ang
+            out.root_lin_vel[i] = np.asarray(lin) + np.cross(ang, -rot @ h.base_com)  # of the pelvis frame
+            col = 0
+            for b, state in zip(self.bodies, p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=c), strict=True):
+                if len(state[0]) == 4:
+                    out.joint_quat[i, b] = state[0]
+                    out.dof_vel[i, col : col + 3] = state[1]
+                    col += 3
+                else:
+                    half = state[0][0] / 2.0
+                    out.joint_quat[i, b] = (0.0, np.sin(half), 0.0, np.cos(half))
+                    out.dof_vel[i, col] = state[1][0]
+                    col += 1
+        return out
+
+    def ground_contacts(self) -> np.ndarray:
+        """(N, J) bool: which bodies touch the ground plane."""
+        out = np.zeros((len(self.humanoids), spec.NUM_BODIES), dtype=bool)
+        for i, h in enumerate(self.humanoids):
+            body_of_link = {j: b for b, j in h.joint_of_body.items()}
+            for contact in p.getContactPoints(h.id, self.plane, physicsClientId=self.client):
+                out[i, body_of_link.get(contact[3], 0)] = True
+        return out
+
+    def close(self) -> None:
+        """Disconnect the client."""
+        p.disconnect(self.client)
+
+
+def state_from_frames(frames) -> SimState:
+    """The simulator state (N, ...) held by frames (N, F) in the layout (root, DoF and their velocities)."""
+    from mhc.kinematics import dof_to_joint_quat
+    from mhc.layout import LAYOUT
+
+    view = lambda name: LAYOUT.view(frames, name).double().numpy()  # noqa: E731
+    joint_quat = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos").double()).numpy()
+    return SimState(view("root_pos"), view("root_quat"), view("root_lin_vel"), view("root_ang_vel"), joint_quat, view("dof_vel"))
+
+
+def frames_from_state(state: SimState):
+    """Frames (N, F) in the layout from a simulator state, every derived channel by batched FK in torch."""
+    import torch
+
+    from mhc.kinematics import joint_quat_to_dof
+    from mhc.motion import compute_frames
+
+    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).float()  # noqa: E731
+    velocities = {"root_lin_vel": t(state.root_lin_vel), "root_ang_vel": t(state.root_ang_vel), "dof_vel": t(state.dof_vel)}
+    return compute_frames(t(state.root_pos), t(state.root_quat), joint_quat_to_dof(t(state.joint_quat)), 30.0, velocities)

@@ -1,0 +1,76 @@
+"""The PyBullet world: exact state round trip, humanoids that ignore each other, stable PD that holds a replay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mhc.augment import loop_to_length
+from mhc.kinematics import dof_to_joint_quat
+from mhc.layout import LAYOUT
+from mhc.sim.world import BulletWorld, PhysicsConfig, frames_from_state, state_from_frames
+
+
+def test_reset_then_read_back_round_trips_every_channel(deepmimic_dataset):
+    frames = deepmimic_dataset.get("humanoid3d_cartwheel").frames[[5, 30, 60]]
+    world = BulletWorld(3)
+    try:
+        state = state_from_frames(frames)
+        for i in range(3):
+            world.reset(i, state, i)
+        back = frames_from_state(world.read_state())
+    finally:
+        world.close()
+    for name in LAYOUT.names:  # velocities included: PyBullet's base velocity is taken at the COM, ours at the pelvis
+        assert (LAYOUT.view(back, name) - LAYOUT.view(frames, name)).abs().max() < 1e-5, name
+
+
+def _walk_open_loop(world: BulletWorld, motion, count: int) -> tuple[int, np.ndarray]:
+    """Drive every humanoid with PD targets = the clip's next frame; steps until the first falls, and root paths."""
+    targets = dof_to_joint_quat(motion.channel("dof_pos")).double().numpy()
+    state = state_from_frames(motion.frames[:1])
+    for i in range(count):
+        world.reset(i, state)
+    roots, held = [], 0
+    for t in range(1, motion.num_frames):
+        world.step(np.repeat(targets[t : t + 1], count, axis=0))
+        s = world.read_state()
+        contacts = world.ground_contacts()
+        contacts[:, [11, 14]] = False  # feet may touch
+        roots.append(s.root_pos.copy())
+        if (s.root_pos[:, 2] < 0.5).any() or contacts.any():
+            break
+        held = t
+    return held, np.stack(roots)
+
+
+def test_open_loop_walk_replay_holds_at_240_hz(deepmimic_dataset):
+    """PyBullet's own DeepMimic humanoid lasts 24-33 control steps this way at 240 Hz; ours must reach 24."""
+    walk = loop_to_length(deepmimic_dataset.get("humanoid3d_walk"), 120)
+    world = BulletWorld(1, PhysicsConfig(physics_hz=240))
+    try:
+        held, roots = _walk_open_loop(world, walk, 1)
+    finally:
+        world.close()
+    assert held >= 24
+    assert np.linalg.norm(roots[held - 1, 0, :2] - roots[0, 0, :2]) > 0.3  # it walked, not stood
+
+
+def test_humanoids_in_one_client_do_not_interact(deepmimic_dataset):
+    """Two humanoids on the same spot move exactly as one alone: no collisions between humanoids."""
+    walk = loop_to_length(deepmimic_dataset.get("humanoid3d_walk"), 40)
+    alone, pair = BulletWorld(1, PhysicsConfig(physics_hz=240)), BulletWorld(2, PhysicsConfig(physics_hz=240))
+    try:
+        _, one = _walk_open_loop(alone, walk, 1)
+        _, two = _walk_open_loop(pair, walk, 2)
+    finally:
+        alone.close()
+        pair.close()
+    n = min(len(one), len(two))
+    assert np.allclose(two[:n, 0], two[:n, 1], atol=1e-9) and np.allclose(two[:n, 0], one[:n, 0], atol=1e-6)
+
+
+def test_physics_config_checks_the_rates():
+    assert PhysicsConfig(physics_hz=60, control_hz=30).substeps == 2
+    with pytest.raises(ValueError, match="whole multiple"):
+        _ = PhysicsConfig(physics_hz=50, control_hz=30).substeps
