@@ -112,7 +112,9 @@ class BulletWorld:
         for b, j in zip(self.bodies, self.joints, strict=True):
             if h.kind_of_body[b] == p.JOINT_SPHERICAL:
                 q = state.joint_quat[row, b].tolist()
-                p.resetJointStateMultiDof(h.id, j, q, targetVelocity=state.dof_vel[row, col : col + 3].tolist(), physicsClientId=c)
+                p.resetJointStateMultiDof(
+                    h.id, j, q, targetVelocity=state.dof_vel[row, col : col + 3].tolist(), physicsClientId=c
+                )
                 col += 3
             else:
                 q = state.joint_quat[row, b]
@@ -166,7 +168,9 @@ class BulletWorld:
             out.root_ang_vel[i] = ang
             out.root_lin_vel[i] = np.asarray(lin) + np.cross(ang, -rot @ h.base_com)  # of the pelvis frame
             col = 0
-            for b, state in zip(self.bodies, p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=c), strict=True):
+            for b, state in zip(
+                self.bodies, p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=c), strict=True
+            ):
                 if len(state[0]) == 4:
                     out.joint_quat[i, b] = state[0]
                     out.dof_vel[i, col : col + 3] = state[1]
@@ -199,7 +203,9 @@ def state_from_frames(frames) -> SimState:
 
     view = lambda name: LAYOUT.view(frames, name).double().numpy()  # noqa: E731
     joint_quat = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos").double()).numpy()
-    return SimState(view("root_pos"), view("root_quat"), view("root_lin_vel"), view("root_ang_vel"), joint_quat, view("dof_vel"))
+    return SimState(
+        view("root_pos"), view("root_quat"), view("root_lin_vel"), view("root_ang_vel"), joint_quat, view("dof_vel")
+    )
 
 
 def frames_from_state(state: SimState):
@@ -210,5 +216,11 @@ def frames_from_state(state: SimState):
     from mhc.motion import compute_frames
 
     t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).float()  # noqa: E731
-    velocities = {"root_lin_vel": t(state.root_lin_vel), "root_ang_vel": t(state.root_ang_vel), "dof_vel": t(state.dof_vel)}
-    return compute_frames(t(state.root_pos), t(state.root_quat), joint_quat_to_dof(t(state.joint_quat)), 30.0, velocities)
+    velocities = {
+        "root_lin_vel": t(state.root_lin_vel),
+        "root_ang_vel": t(state.root_ang_vel),
+        "dof_vel": t(state.dof_vel),
+    }
+    return compute_frames(
+        t(state.root_pos), t(state.root_quat), joint_quat_to_dof(t(state.joint_quat)), 30.0, velocities
+    )
