@@ -21,6 +21,7 @@ from mhc.npzfile import layout_array, read_npz_checked, write_npz_atomic
 
 FALLEN_VERSION = "mhc-fallen-1"
 _ROOT_XY = LAYOUT.indices("root_pos", components=[0, 1])
+_BLOCK = 16  # episodes turned per pass: ~2 MB of frames, which stays in cache (measured fastest here)
 
 
 @dataclass
@@ -75,15 +76,19 @@ class EpisodeSampler:
     def sample(self, n: int) -> EpisodeBatch:
         """n training episodes."""
         directive = torch.empty(n, self.length, LAYOUT.size)
-        angle, pivot, target = np.empty((n, self.length)), np.empty((n, self.length, 2)), np.empty((n, self.length, 2))
-        for i in range(n):
-            self._fill_directive(directive[i], angle[i], pivot[i], target[i])
-        flat = directive.view(n * self.length, -1)
-        yaw_frames(
-            flat,
-            *(torch.from_numpy(a).float().reshape(n * self.length, -1).squeeze(-1) for a in (angle, pivot, target)),
-            inplace=True,
-        )
+        for start in range(0, n, _BLOCK):  # fill and turn block by block while the block is still in cache
+            block = directive[start : start + _BLOCK]
+            count = block.shape[0]
+            angle, pivot, target = (
+                np.empty((count, self.length)),
+                np.empty((count, self.length, 2)),
+                np.empty((count, self.length, 2)),
+            )
+            for i in range(count):
+                self._fill_directive(block[i], angle[i], pivot[i], target[i])
+            rows = count * self.length
+            params = [torch.from_numpy(a).float().reshape(rows, -1) for a in (angle, pivot, target)]
+            yaw_frames(block.view(rows, -1), params[0][:, 0], params[1], params[2], inplace=True)
         init, fallen = self._initial_states(n, directive[:, 0, _ROOT_XY])
         mask, preset = self.masks.sample(n, self.generator)
         return EpisodeBatch(init, directive, mask, preset, fallen)
