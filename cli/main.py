@@ -28,9 +28,9 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from cli import augment, info, prepare_data, show  # noqa: E402
+from cli import augment, directive, info, prepare_data, show  # noqa: E402
 
-STAGES = (prepare_data, augment, show, info)
+STAGES = (prepare_data, augment, directive, show, info)
 
 
 def build_parser() -> argparse.ArgumentParser:

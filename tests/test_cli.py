@@ -26,7 +26,7 @@ def mhc(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 def test_help_lists_every_subcommand_with_examples():
     top = mhc("--help").stdout
-    for command in ("prepare-data", "augment", "show", "info"):
+    for command in ("prepare-data", "augment", "directive", "show", "info"):
         assert command in top
         assert "example" in mhc(command, "--help").stdout
 
@@ -93,5 +93,19 @@ def test_augment_and_render_a_combination(tmp_path):
     out = tmp_path / "walk_punch.mp4"
     mhc("show", str(data), "--combine", "humanoid3d_walk", "humanoid3d_punch", "-o", str(out), "--size", "160x120")
     assert cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT) == 65
+    from mhc.directive import load_directive
+    from mhc.layout import LAYOUT
+
+    d_out = tmp_path / "wp.npz"
+    mhc("directive", str(data), "--combine", "humanoid3d_walk", "humanoid3d_punch", "--mask", "upper_body+root",
+        "--hide", "head", "-o", str(d_out))  # fmt: skip
+    directive = load_directive(d_out)
+    assert directive.num_frames == 65 and directive.provenance["mask"] == "upper_body+root"
+    assert not LAYOUT.view(directive.mask, "local_pos")[:, 2].any()  # the head is hidden
+    assert LAYOUT.view(directive.mask, "local_pos")[:, 1].all()  # the torso is given
+    unknown = mhc(
+        "directive", str(data), "--clip", "humanoid3d_walk", "--mask", "telepathy", "-o", str(d_out), check=False
+    )
+    assert unknown.returncode == 2 and "unknown mask preset 'telepathy'" in unknown.stderr
     bad = mhc("augment", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "x.npz"), check=False)
     assert bad.returncode == 2 and "missing.npz: no such dataset file" in bad.stderr
