@@ -6,13 +6,10 @@ from dataclasses import dataclass
 
 import torch
 
+from mhc.formats.base import Y_UP_TO_Z_UP
 from mhc.rotations import quat_mul, quat_rotate
 
-UP_TO_Z_UP = {
-    "z": torch.eye(3),
-    # y-up (x forward, y up, z right) → z-up: (x, y, z) ↦ (x, -z, y), a proper rotation.
-    "y": torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
-}
+UP_TO_Z_UP = {"z": torch.eye(3), "y": Y_UP_TO_Z_UP}
 
 
 @dataclass

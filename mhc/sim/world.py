@@ -12,8 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 import pybullet_data
+import torch
 
 from mhc.humanoid import spec
+from mhc.kinematics import dof_to_joint_quat, joint_quat_to_dof
+from mhc.layout import LAYOUT
+from mhc.motion import compute_frames
 from mhc.sim.humanoid import BulletHumanoid
 
 
@@ -198,9 +202,6 @@ class BulletWorld:
 
 def state_from_frames(frames) -> SimState:
     """The simulator state (N, ...) held by frames (N, F) in the layout (root, DoF and their velocities)."""
-    from mhc.kinematics import dof_to_joint_quat
-    from mhc.layout import LAYOUT
-
     view = lambda name: LAYOUT.view(frames, name).double().numpy()  # noqa: E731
     joint_quat = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos").double()).numpy()
     return SimState(
@@ -210,11 +211,6 @@ def state_from_frames(frames) -> SimState:
 
 def frames_from_state(state: SimState):
     """Frames (N, F) in the layout from a simulator state, every derived channel by batched FK in torch."""
-    import torch
-
-    from mhc.kinematics import joint_quat_to_dof
-    from mhc.motion import compute_frames
-
     t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).float()  # noqa: E731
     velocities = {
         "root_lin_vel": t(state.root_lin_vel),
