@@ -9,6 +9,11 @@ from mhc.humanoid import spec
 from mhc.humanoid.urdf import sim_urdf_path
 
 
+def hinge_angle(q: np.ndarray) -> float:
+    """Angle (rad) of a hinge's local rotation q (4,) xyzw about the hinge axis (its twist)."""
+    return 2.0 * float(np.arctan2(float(np.dot(q[:3], spec.HINGE_AXIS)), float(q[3])))
+
+
 class BulletHumanoid:
     """The simulation model in `client`; link frames are at the joints, as in the spec."""
 
@@ -37,9 +42,7 @@ class BulletHumanoid:
             if kind == p.JOINT_SPHERICAL:
                 p.resetJointStateMultiDof(self.id, joint, joint_quat[body].tolist(), physicsClientId=self.client)
             elif kind == p.JOINT_REVOLUTE:
-                q = joint_quat[body]
-                angle = 2.0 * np.arctan2(float(np.dot(q[:3], spec.HINGE_AXIS)), float(q[3]))
-                p.resetJointState(self.id, joint, angle, physicsClientId=self.client)
+                p.resetJointState(self.id, joint, hinge_angle(joint_quat[body]), physicsClientId=self.client)
 
     def link_frame_orientations(self) -> np.ndarray:
         """World orientations (J, 4) xyzw of every body's link frame."""

@@ -18,7 +18,7 @@ from mhc.humanoid import spec
 from mhc.kinematics import dof_to_joint_quat, joint_quat_to_dof
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
-from mhc.sim.humanoid import BulletHumanoid
+from mhc.sim.humanoid import BulletHumanoid, hinge_angle
 
 
 @dataclass(frozen=True)
@@ -121,8 +121,7 @@ class BulletWorld:
                 )
                 col += 3
             else:
-                q = state.joint_quat[row, b]
-                angle = 2.0 * np.arctan2(float(q[1]), float(q[3]))
+                angle = hinge_angle(state.joint_quat[row, b])
                 p.resetJointState(h.id, j, angle, float(state.dof_vel[row, col]), physicsClientId=c)
                 col += 1
 
@@ -148,7 +147,7 @@ class BulletWorld:
             if self.humanoids[0].kind_of_body[b] == p.JOINT_SPHERICAL:
                 out.append(q.tolist())
             else:
-                out.append([2.0 * float(np.arctan2(q[1], q[3]))])
+                out.append([hinge_angle(q)])
         return out
 
     def _applied_torque(self) -> np.ndarray:
