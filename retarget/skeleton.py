@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 
 from mhc.formats.base import Y_UP_TO_Z_UP
+from mhc.motion import TARGET_FPS, lerp_frames, resample_weights, slerp_frames
 from mhc.rotations import quat_mul, quat_rotate
 
 UP_TO_Z_UP = {"z": torch.eye(3), "y": Y_UP_TO_Z_UP}
@@ -44,6 +45,19 @@ class SourceSkeleton:
                 pos.append(pos[parent] + quat_rotate(rot[parent], trans[:, j]))
                 rot.append(quat_mul(rot[parent], local_quat[:, j]))
         return torch.stack(pos, dim=1)
+
+    def pose(
+        self, root_pos: torch.Tensor, local_quat: torch.Tensor, fps: float, target_fps: float | None = TARGET_FPS,
+        local_trans: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, float]:  # fmt: skip
+        """Joint positions (T', J, 3) and their rate: rotations slerped and translations lerped from fps to
+        target_fps (None keeps the rate), then FK. A single frame is kept as it is."""
+        if target_fps is not None and root_pos.shape[0] > 1:
+            i0, w = resample_weights(root_pos.shape[0], fps, target_fps)
+            root_pos, local_quat = lerp_frames(root_pos, i0, w), slerp_frames(local_quat, i0, w)
+            local_trans = None if local_trans is None else lerp_frames(local_trans, i0, w)
+            fps = target_fps
+        return self.forward_kinematics(root_pos, local_quat, local_trans), fps
 
 
 @dataclass

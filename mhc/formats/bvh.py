@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from mhc.formats.base import MotionFormatError, require_finite
-from mhc.motion import TARGET_FPS, Motion, lerp_frames, resample_weights, slerp_frames
+from mhc.motion import TARGET_FPS, Motion
 from mhc.rotations import quat_from_axis_angle, quat_identity, quat_mul
 from retarget import retarget_motion
 from retarget.skeleton import SourceMotion, SourceSkeleton
@@ -134,11 +134,7 @@ def to_source_motion(bvh: BvhFile, up_axis: str = "y", target_fps: float | None 
             else:
                 raise ValueError(f"unknown channel {channel!r}")
             col += 1
-    fps = 1.0 / bvh.frame_time
-    if target_fps is not None:
-        i0, w = resample_weights(num_frames, fps, target_fps)
-        local_quat, local_trans, fps = slerp_frames(local_quat, i0, w), lerp_frames(local_trans, i0, w), target_fps
-    positions = skeleton.forward_kinematics(local_trans[:, 0], local_quat, local_trans)
+    positions, fps = skeleton.pose(local_trans[:, 0], local_quat, 1.0 / bvh.frame_time, target_fps, local_trans)
     return SourceMotion(skeleton.names, positions, fps, up_axis=up_axis, skeleton=skeleton)
 
 

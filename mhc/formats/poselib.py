@@ -15,7 +15,7 @@ import torch
 
 from mhc.formats.base import MotionFormatError, require_finite
 from mhc.humanoid import spec
-from mhc.motion import TARGET_FPS, Motion, lerp_frames, resample_weights, slerp_frames
+from mhc.motion import Motion
 from retarget import retarget_motion
 from retarget.skeleton import SourceMotion, SourceSkeleton
 from mhc.rotations import quat_normalize
@@ -83,11 +83,8 @@ def read(path: str | Path, retarget_map: str | None = None) -> Motion:
         return Motion.from_pose(root_pos, local_quat[:, keep[0]], local_quat[:, keep], fps=fps, meta=meta, **info)
     parents = [int(p) for p in _arr(path, tree["parent_indices"], "parent_indices")]
     skeleton = SourceSkeleton(names, parents, torch.from_numpy(offsets))
-    i0, w = resample_weights(root_pos.shape[0], fps, TARGET_FPS)
-    positions = skeleton.forward_kinematics(lerp_frames(root_pos, i0, w), slerp_frames(local_quat, i0, w))
-    source = SourceMotion(
-        names, positions, TARGET_FPS if root_pos.shape[0] > 1 else fps, up_axis="z", skeleton=skeleton
-    )
+    positions, source_fps = skeleton.pose(root_pos, local_quat, fps)
+    source = SourceMotion(names, positions, source_fps, up_axis="z", skeleton=skeleton)
     motion = retarget_motion(source, retarget_map, path=path)
     motion.name, motion.source = info["name"], info["source"]
     motion.meta.update(meta)

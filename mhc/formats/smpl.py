@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from mhc.formats.base import MotionFormatError, require_finite
-from mhc.motion import TARGET_FPS, Motion, lerp_frames, resample_weights, slerp_frames
+from mhc.motion import TARGET_FPS, Motion
 from mhc.rotations import exp_map_to_quat
 from retarget import retarget_motion
 from retarget.maps import get_map
@@ -63,10 +63,7 @@ def to_source_motion(path: str | Path, target_fps: float | None = TARGET_FPS) ->
     root = torch.from_numpy(trans) + skeleton.offsets[0]
     require_finite(path, "poses", local_quat)
     require_finite(path, "trans", root)
-    if target_fps is not None:
-        i0, w = resample_weights(root.shape[0], fps, target_fps)
-        local_quat, root, fps = slerp_frames(local_quat, i0, w), lerp_frames(root, i0, w), target_fps
-    positions = skeleton.forward_kinematics(root, local_quat)
+    positions, fps = skeleton.pose(root, local_quat, fps, target_fps)
     return SourceMotion(skeleton.names, positions, fps, up_axis=up, skeleton=skeleton, units_to_m=1.0)
 
 
