@@ -24,32 +24,43 @@ def _random_pose(batch: int, seed: int):
     return root_pos, root_quat, dof
 
 
-def test_fk_matches_pytorch_kinematics_on_the_urdf():
+def _urdf_world_positions(root_pos, root_quat, dof) -> torch.Tensor:
+    """Body positions (B, J, 3) by pytorch-kinematics on the kinematic URDF, placed at the root pose."""
     chain = pk.build_chain_from_urdf(build_kinematic_urdf()).to(dtype=torch.float64)
     assert chain.get_joint_parameter_names() == list(spec.dof_names())
-    root_pos, root_quat, dof = _random_pose(64, seed=1)
-    ours, _ = K.forward_kinematics(root_pos, root_quat, K.dof_to_joint_quat(dof))
     frames = chain.forward_kinematics(K.dof_to_urdf_angles(dof))
     local = torch.stack([frames[b].get_matrix()[:, :3, 3] for b in spec.BODY_NAMES], dim=1)
-    reference = root_pos[:, None] + quat_rotate(root_quat[:, None].expand(-1, spec.NUM_BODIES, -1), local)
-    assert (ours - reference).abs().max() < 1e-4
+    return root_pos[:, None] + quat_rotate(root_quat[:, None].expand(-1, spec.NUM_BODIES, -1), local)
+
+
+def _bullet_link_frames(root_pos, root_quat, joint_quat) -> tuple[np.ndarray, np.ndarray]:
+    """Link-frame positions (B, J, 3) and orientations (B, J, 4) of the PyBullet model posed at each row."""
+    client = p.connect(p.DIRECT)
+    try:
+        humanoid = BulletHumanoid(client)
+        positions, orientations = [], []
+        for i in range(len(root_pos)):
+            humanoid.set_pose(root_pos[i].numpy(), root_quat[i].numpy(), joint_quat[i].numpy())
+            positions.append(humanoid.link_frame_positions())
+            orientations.append(humanoid.link_frame_orientations())
+        return np.stack(positions), np.stack(orientations)
+    finally:
+        p.disconnect(client)
+
+
+def test_fk_matches_pytorch_kinematics_on_the_urdf():
+    root_pos, root_quat, dof = _random_pose(64, seed=1)
+    ours, _ = K.forward_kinematics(root_pos, root_quat, K.dof_to_joint_quat(dof))
+    assert (ours - _urdf_world_positions(root_pos, root_quat, dof)).abs().max() < 1e-4
 
 
 def test_fk_matches_pybullet_link_frames_of_the_sim_model():
     root_pos, root_quat, dof = _random_pose(16, seed=2)
     joint_quat = K.dof_to_joint_quat(dof)
     ours, ours_rot = K.forward_kinematics(root_pos, root_quat, joint_quat)
-    client = p.connect(p.DIRECT)
-    try:
-        humanoid = BulletHumanoid(client)
-        for i in range(len(dof)):
-            humanoid.set_pose(root_pos[i].numpy(), root_quat[i].numpy(), joint_quat[i].numpy())
-            assert np.abs(humanoid.link_frame_positions() - ours[i].numpy()).max() < 1e-4
-            # orientations agree up to the quaternion sign
-            dots = np.abs((humanoid.link_frame_orientations() * ours_rot[i].numpy()).sum(-1))
-            assert dots.min() > 1 - 1e-6
-    finally:
-        p.disconnect(client)
+    positions, orientations = _bullet_link_frames(root_pos, root_quat, joint_quat)
+    assert np.abs(positions - ours.numpy()).max() < 1e-4
+    assert np.abs((orientations * ours_rot.numpy()).sum(-1)).min() > 1 - 1e-6  # equal up to the quaternion sign
 
 
 def test_sim_model_has_spherical_joints_and_the_spec_masses():
@@ -107,17 +118,6 @@ def test_lowest_geometry_height_of_the_zero_pose():
 
 def test_pytorch_kinematics_on_the_urdf_matches_pybullet_on_the_sim_model():
     """The two models agree directly: revolute-triple URDF (pytorch-kinematics) vs spherical joints (PyBullet)."""
-    chain = pk.build_chain_from_urdf(build_kinematic_urdf()).to(dtype=torch.float64)
     root_pos, root_quat, dof = _random_pose(8, seed=4)
-    frames = chain.forward_kinematics(K.dof_to_urdf_angles(dof))
-    local = torch.stack([frames[b].get_matrix()[:, :3, 3] for b in spec.BODY_NAMES], dim=1)
-    urdf_world = root_pos[:, None] + quat_rotate(root_quat[:, None].expand(-1, spec.NUM_BODIES, -1), local)
-    joint_quat = K.dof_to_joint_quat(dof)
-    client = p.connect(p.DIRECT)
-    try:
-        humanoid = BulletHumanoid(client)
-        for i in range(len(dof)):
-            humanoid.set_pose(root_pos[i].numpy(), root_quat[i].numpy(), joint_quat[i].numpy())
-            assert np.abs(humanoid.link_frame_positions() - urdf_world[i].numpy()).max() < 1e-4
-    finally:
-        p.disconnect(client)
+    positions, _ = _bullet_link_frames(root_pos, root_quat, K.dof_to_joint_quat(dof))
+    assert np.abs(positions - _urdf_world_positions(root_pos, root_quat, dof).numpy()).max() < 1e-4
