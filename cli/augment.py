@@ -12,20 +12,18 @@ examples:
 
 from __future__ import annotations
 
-import argparse
 import time
 
-from cli.common import EXIT_OK, add_json_flag, fail, print_json
+from cli.common import EXIT_OK, add_stage_parser, add_json_flag, fail, print_json
 from mhc.augment import MPlus, build_pairs, save_mplus
 from mhc.dataset import load_dataset
 
 
 def add_parser(subparsers) -> None:
     """Register `mhc augment`."""
-    parser = subparsers.add_parser(
-        "augment", help="build the M+ index (body-part combinations) of a dataset", description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    parser = add_stage_parser(
+        subparsers, "augment", "build the M+ index (body-part combinations) of a dataset", __doc__
+    )
     parser.add_argument("dataset", help="a prepared dataset (.npz)")
     parser.add_argument("-o", "--out", required=True, help="output M+ index (.npz), written atomically")
     parser.add_argument("--pairs", default="all", help="'all' ordered pairs, or how many to sample (default all)")

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
+from pathlib import Path
 
 from tqdm import tqdm
+
+from mhc.augment import combine
 
 EXIT_OK = 0
 EXIT_SOME_FAILED = 1  # the command ran, but some inputs failed (with --skip-bad)
@@ -32,3 +36,38 @@ def fail(message: str, code: int = EXIT_BAD_INPUT) -> int:
 def add_json_flag(parser) -> None:
     """--json: print a machine-readable summary instead of the table."""
     parser.add_argument("--json", action="store_true", help="print a machine-readable JSON summary on stdout")
+
+
+def add_stage_parser(subparsers, name: str, help: str, doc: str):
+    """A subcommand parser whose --help is the stage module's docstring (with its examples), kept as written."""
+    return subparsers.add_parser(name, help=help, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def add_clip_arguments(parser, all_help: str) -> None:
+    """--clip NAME (repeatable), --all and --combine LOWER UPPER: which dataset clips a stage works on."""
+    parser.add_argument("--clip", action="append", default=[], help="clip name (repeatable); see `mhc info DATASET`")
+    parser.add_argument("--all", action="store_true", help=all_help)
+    parser.add_argument("--combine", nargs=2, metavar=("LOWER", "UPPER"),
+                        help="the M+ combination: root and legs of LOWER, torso, head and arms of UPPER")  # fmt: skip
+
+
+def select_motions(dataset, args) -> list:
+    """The motions chosen by --clip / --all / --combine; ValueError when none is chosen or a name is unknown."""
+    motions = [dataset.get(n) for n in (dataset.names() if args.all else args.clip)]
+    if args.combine:
+        motions.append(combine(dataset.get(args.combine[0]), dataset.get(args.combine[1])))
+    if not motions:
+        raise ValueError(
+            "choose clips with --clip NAME, --combine LOWER UPPER or --all; clips: " + ", ".join(dataset.names())
+        )
+    return motions
+
+
+def output_paths(out, motions: list, suffix: str) -> list:
+    """One output per motion: `out` itself for a single one given as a file, else out/<name><suffix>."""
+    out = Path(out)
+    if len(motions) == 1 and out.suffix:
+        return [out]
+    if out.suffix:
+        raise ValueError(f"{out}: several outputs need a folder for -o, not a file")
+    return [out / f"{m.name.replace('|', '+')}{suffix}" for m in motions]

@@ -11,11 +11,16 @@ examples:
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-from cli.common import EXIT_OK, add_json_flag, fail, print_json
-from mhc.augment import combine
+from cli.common import (
+    EXIT_OK,
+    add_clip_arguments,
+    add_json_flag,
+    add_stage_parser,
+    fail,
+    output_paths,
+    print_json,
+    select_motions,
+)
 from mhc.dataset import load_dataset
 from mhc.directive import Directive, save_directive
 from mhc.masks import hide_named_bodies, preset_mask
@@ -23,14 +28,11 @@ from mhc.masks import hide_named_bodies, preset_mask
 
 def add_parser(subparsers) -> None:
     """Register `mhc directive`."""
-    parser = subparsers.add_parser(
-        "directive", help="make directive files from dataset clips and a mask preset", description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    parser = add_stage_parser(
+        subparsers, "directive", "make directive files from dataset clips and a mask preset", __doc__
+    )
     parser.add_argument("dataset", help="a prepared dataset (.npz)")
-    parser.add_argument("--clip", action="append", default=[], help="clip name (repeatable)")
-    parser.add_argument("--all", action="store_true", help="one directive per clip, into the folder given by -o")
-    parser.add_argument("--combine", nargs=2, metavar=("LOWER", "UPPER"), help="an M+ pair instead of a clip")
+    add_clip_arguments(parser, "one directive per clip, into the folder given by -o")
     parser.add_argument("--mask", default="full", help="mask preset name, or presets joined with '+' (default full)")
     parser.add_argument("--hide", nargs="*", default=[], metavar="BODY", help="bodies hidden in the position channels")
     parser.add_argument("--frames", nargs=2, type=int, metavar=("START", "END"), help="keep frames [START, END)")
@@ -44,21 +46,13 @@ def run(args) -> int:
     try:
         dataset = load_dataset(args.dataset)
         mask = hide_named_bodies(preset_mask(args.mask), args.hide) if args.hide else preset_mask(args.mask)
-        motions = [dataset.get(n) for n in (dataset.names() if args.all else args.clip)]
-        if args.combine:
-            motions.append(combine(dataset.get(args.combine[0]), dataset.get(args.combine[1])))
-        if not motions:
-            return fail("choose clips with --clip NAME, --combine LOWER UPPER or --all")
-        out = Path(args.out)
-        if len(motions) > 1 and out.suffix:
-            return fail(f"{out}: several directives need a folder for -o, not a file")
+        motions = select_motions(dataset, args)
         written = []
-        for motion in motions:
+        for motion, path in zip(motions, output_paths(args.out, motions, ".npz"), strict=True):
             if args.frames:
                 motion = motion.cropped(*args.frames)
             directive = Directive.from_motion(motion, mask, modality="mocap")
             directive.provenance.update(mask=args.mask, hidden=list(args.hide), dataset=str(args.dataset))
-            path = out if out.suffix else out / f"{motion.name.replace('|', '+')}.npz"
             save_directive(path, directive)
             written.append({"clip": motion.name, "out": str(path), "frames": directive.num_frames,
                             "selected_per_frame": int(mask.sum())})  # fmt: skip

@@ -8,9 +8,8 @@ examples:
 
 from __future__ import annotations
 
-import argparse
 
-from cli.common import EXIT_OK, add_json_flag, fail, print_json
+from cli.common import EXIT_OK, add_stage_parser, add_json_flag, fail, print_json
 from mhc.dataset import load_dataset
 from mhc.humanoid import spec
 from mhc.humanoid.urdf import kinematic_urdf_path, sim_urdf_path
@@ -19,10 +18,7 @@ from mhc.layout import LAYOUT
 
 def add_parser(subparsers) -> None:
     """Register `mhc info`."""
-    parser = subparsers.add_parser(
-        "info", help="describe the humanoid, layout or a dataset", description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    parser = add_stage_parser(subparsers, "info", "describe the humanoid, layout or a dataset", __doc__)
     parser.add_argument("dataset", nargs="?", help="a prepared dataset (.npz)")
     add_json_flag(parser)
     parser.set_defaults(run=run)

@@ -10,11 +10,10 @@ examples:
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
 
-from cli.common import EXIT_OK, EXIT_SOME_FAILED, add_json_flag, fail, print_json, progress
+from cli.common import EXIT_OK, add_stage_parser, EXIT_SOME_FAILED, add_json_flag, fail, print_json, progress
 from mhc.dataset import save_dataset
 from mhc.formats import READERS, MotionFormatError
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
@@ -22,10 +21,7 @@ from mhc.prepare import expand_inputs, prepare, resolve_manifest
 
 def add_parser(subparsers) -> None:
     """Register `mhc prepare-data`."""
-    parser = subparsers.add_parser(
-        "prepare-data", help="convert MoCap into a motion dataset (.npz)", description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    parser = add_stage_parser(subparsers, "prepare-data", "convert MoCap into a motion dataset (.npz)", __doc__)
     parser.add_argument("inputs", nargs="*", help="motion files, folders, glob patterns or manifest .yaml files")
     parser.add_argument("--dataset", action="append", default=[], help="a manifest path or shipped name (repeatable)")
     parser.add_argument("-o", "--out", required=True, help="output dataset file (.npz), written atomically")

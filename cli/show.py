@@ -9,26 +9,17 @@ examples:
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-from cli.common import EXIT_OK, add_json_flag, fail, print_json, progress
-from mhc.augment import combine
+from cli.common import (EXIT_OK, add_clip_arguments, add_json_flag, add_stage_parser, fail, output_paths, print_json,
+                        progress, select_motions)  # fmt: skip
 from mhc.dataset import load_dataset
 from mhc.render import VideoError, render_motion, save_frame_png
 
 
 def add_parser(subparsers) -> None:
     """Register `mhc show`."""
-    parser = subparsers.add_parser(
-        "show", help="render a dataset clip to MP4/PNG, headless", description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    parser = add_stage_parser(subparsers, "show", "render a dataset clip to MP4/PNG, headless", __doc__)
     parser.add_argument("dataset", help="a prepared dataset (.npz)")
-    parser.add_argument("--clip", action="append", default=[], help="clip name (repeatable); see `mhc info DATASET`")
-    parser.add_argument("--all", action="store_true", help="render every clip into the folder given by -o")
-    parser.add_argument("--combine", nargs=2, metavar=("LOWER", "UPPER"),
-                        help="render the M+ combination: root and legs of LOWER, torso, head and arms of UPPER")  # fmt: skip
+    add_clip_arguments(parser, "render every clip into the folder given by -o")
     parser.add_argument("--frame", type=int, help="write only this frame, as a PNG")
     parser.add_argument("-o", "--out", required=True, help="output .mp4 / .png, or a folder with several clips")
     parser.add_argument("--size", default="480x360", help="WIDTHxHEIGHT (default 480x360)")
@@ -41,18 +32,10 @@ def run(args) -> int:
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
         dataset = load_dataset(args.dataset)
-        names = dataset.names() if args.all else args.clip
-        motions = [dataset.get(n) for n in names]
-        if args.combine:
-            motions.append(combine(dataset.get(args.combine[0]), dataset.get(args.combine[1])))
-            names.append(motions[-1].name.replace("|", "+"))
-        if not motions:
-            return fail(
-                "choose clips with --clip NAME, --combine LOWER UPPER or --all; clips: " + ", ".join(dataset.names())
-            )
-        outs = _outputs(Path(args.out), names, ".png" if args.frame is not None else ".mp4")
+        motions = select_motions(dataset, args)
+        outs = output_paths(args.out, motions, ".png" if args.frame is not None else ".mp4")
         written = []
-        for motion, out in zip(motions, outs):
+        for motion, out in zip(motions, outs, strict=True):
             if args.frame is not None:
                 if not 0 <= args.frame < motion.num_frames:
                     return fail(f"--frame {args.frame} outside clip {motion.name} (0..{motion.num_frames - 1})")
@@ -69,11 +52,3 @@ def run(args) -> int:
         for w in written:
             print(f"wrote {w['out']} ({w['frames']} frames)")
     return EXIT_OK
-
-
-def _outputs(out: Path, names: list[str], suffix: str) -> list[Path]:
-    if len(names) == 1 and out.suffix:
-        return [out]
-    if out.suffix:
-        raise ValueError(f"{out}: several clips need a folder for -o, not a file")
-    return [out / f"{n}{suffix}" for n in names]
