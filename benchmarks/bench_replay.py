@@ -1,12 +1,15 @@
-"""Open-loop replay and standing at several physics rates: how long the humanoid holds the task.
+"""How well the physics holds the task, per physics rate and inertia scale (the armature stand-in).
 
-Open loop: PD targets = the clip's next frame, from the clip's first state. Standing: the zero pose on flat feet,
-PD targets held. A run ends when the pelvis drops below 0.5 m or a body other than the feet touches the ground.
-Prints control steps held (of the clip) and the highest pelvis height seen: above 2.5 m the run has blown up and
-stops there. usage: python benchmarks/bench_replay.py
+- open loop: PD targets = the clip's next frame, from the clip's first state; control steps held before the
+  pelvis drops below 0.5 m or a body other than the feet touches the ground.
+- fall: the zero pose tipped 0.3 rad in 8 directions, PD held at the zero pose for 5 s; how many of the 8 falls
+  diverge (a DoF faster than 60 rad/s; PyBullet clamps at 100).
+usage: python benchmarks/bench_replay.py
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
@@ -15,42 +18,59 @@ from mhc.augment import loop_to_length
 from mhc.kinematics import dof_to_joint_quat
 from mhc.layout import LAYOUT
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
+from mhc.rotations import exp_map_to_quat
 from mhc.sim.world import BulletWorld, PhysicsConfig, state_from_frames
 
+DIVERGED = 60.0  # rad/s
 
-def held_steps(config: PhysicsConfig, frames: torch.Tensor, targets: np.ndarray) -> tuple[int, float]:
+
+def held_steps(config: PhysicsConfig, frames: torch.Tensor) -> int:
+    targets = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos")).double().numpy()
     world = BulletWorld(1, config)
     try:
         world.reset(0, state_from_frames(frames[:1]))
-        held, top = 0, 0.0
+        held = 0
         for t in range(1, len(targets)):
             world.step(targets[t : t + 1])
             state, contacts = world.read_state(), world.ground_contacts()
             contacts[:, [11, 14]] = False
-            top = max(top, float(state.root_pos[0, 2]))
             if state.root_pos[0, 2] < 0.5 or contacts.any() or state.root_pos[0, 2] > 2.5:  # fell, or blew up
                 break
             held = t
-        return held, top
+        return held
+    finally:
+        world.close()
+
+
+def diverged_falls(config: PhysicsConfig, directions: int = 8) -> int:
+    frames = torch.zeros(directions, LAYOUT.size)
+    LAYOUT.view(frames, "root_pos")[:, 2] = 0.95
+    angle = torch.arange(directions) * 2 * math.pi / directions
+    axis = torch.stack([angle.cos(), angle.sin(), torch.zeros_like(angle)], -1)
+    LAYOUT.view(frames, "root_quat")[:] = exp_map_to_quat(axis * 0.3)
+    world = BulletWorld(directions, config)
+    try:
+        state = state_from_frames(frames)
+        for i in range(directions):
+            world.reset(i, state, i)
+        peak = np.zeros(directions)
+        for _ in range(int(5 * config.control_hz)):
+            world.step(state.joint_quat)
+            peak = np.maximum(peak, np.abs(world.read_state().dof_vel).max(1))
+        return int((peak > DIVERGED).sum())
     finally:
         world.close()
 
 
 def main() -> None:
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
-    stand = torch.zeros(300, LAYOUT.size)
-    LAYOUT.view(stand, "root_quat")[:, 3] = 1.0
-    LAYOUT.view(stand, "root_pos")[:, 2] = 0.421546 + 0.40987 + 0.05 + 0.002
-    cases = {"stand (zero pose)": stand}
-    for clip in ("humanoid3d_walk", "humanoid3d_run"):
-        cases[clip] = loop_to_length(dataset.get(clip), 300).frames
-    print(f"{'task':<20} {'physics Hz':>10} {'solver it':>9} {'held / of':>12} {'max pelvis z':>13}")
-    for name, frames in cases.items():
-        targets = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos")).double().numpy()
-        for hz in (60, 120, 240):
-            for solver in (10, 50):
-                held, top = held_steps(PhysicsConfig(physics_hz=hz, solver_iterations=solver), frames, targets)
-                print(f"{name:<20} {hz:>10} {solver:>9} {held:>6} / {len(frames) - 1:<4} {top:>13.2f}")
+    clips = {c: loop_to_length(dataset.get(c), 300).frames for c in ("humanoid3d_walk", "humanoid3d_run")}
+    print(f"{'physics Hz':>10} {'inertia x':>9} {'falls diverged':>15} {'walk held':>10} {'run held':>9}")
+    for hz in (60, 120, 240):
+        for scale in (1.0, 3.0, 5.0, 10.0):
+            config = PhysicsConfig(physics_hz=hz, inertia_scale=scale)
+            held = [held_steps(config, frames) for frames in clips.values()]
+            print(f"{hz:>10} {scale:>9.0f} {diverged_falls(config):>11} / 8 {held[0]:>10} {held[1]:>9}")
 
 
 if __name__ == "__main__":

@@ -17,10 +17,12 @@ def hinge_angle(q: np.ndarray) -> float:
 class BulletHumanoid:
     """The simulation model in `client`; link frames are at the joints, as in the spec."""
 
-    def __init__(self, client: int, fixed_base: bool = False):
+    def __init__(self, client: int, fixed_base: bool = False, inertia_scale: float = 1.0):
         self.client = client
+        # Our inertias come from the exact shapes; without the flag Bullet would recompute them from bounding boxes.
+        flags = p.URDF_MAINTAIN_LINK_ORDER | p.URDF_USE_INERTIA_FROM_FILE
         self.id = p.loadURDF(
-            str(sim_urdf_path()), useFixedBase=fixed_base, flags=p.URDF_MAINTAIN_LINK_ORDER, physicsClientId=client
+            str(sim_urdf_path(inertia_scale)), useFixedBase=fixed_base, flags=flags, physicsClientId=client
         )
         self.base_com = np.asarray(p.getDynamicsInfo(self.id, -1, physicsClientId=client)[3])
         self.joint_of_body: dict[int, int] = {}

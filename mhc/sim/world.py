@@ -24,12 +24,17 @@ from mhc.sim.humanoid import BulletHumanoid, hinge_angle
 @dataclass(frozen=True)
 class PhysicsConfig:
     """Physics settings: physics_hz steps per second, control_hz actions per second (physics_hz / control_hz
-    substeps each), the solver's iterations, and a scale on the spec's PD gains."""
+    substeps each), the solver's iterations, a scale on the spec's PD gains, and a scale on the link inertias.
+
+    inertia_scale stands in for rotor inertia (armature), which PyBullet lacks: at 1, stable PD with ground
+    contact diverged in 8 of 8 falls at 60, 120 and 240 Hz alike (and PyBullet's own DeepMimic humanoid in 3-4
+    of 8); at 5 in none (benchmarks/bench_replay.py, docs/architecture.md)."""
 
     physics_hz: float = 60.0
     control_hz: float = 30.0
     solver_iterations: int = 10
     gain_scale: float = 1.0
+    inertia_scale: float = 5.0
 
     @property
     def substeps(self) -> int:
@@ -65,7 +70,7 @@ class BulletWorld:
         p.setTimeStep(1.0 / config.physics_hz, physicsClientId=c)
         p.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations, physicsClientId=c)
         self.plane = p.loadURDF("plane.urdf", physicsClientId=c)
-        self.humanoids = [BulletHumanoid(c) for _ in range(num_humanoids)]
+        self.humanoids = [BulletHumanoid(c, inertia_scale=config.inertia_scale) for _ in range(num_humanoids)]
         self._disable_cross_collisions()
         first = self.humanoids[0]
         order = sorted(first.joint_of_body.items(), key=lambda item: item[1])
