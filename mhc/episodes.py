@@ -157,3 +157,17 @@ class EpisodeSampler:
         return EpisodeBatch(
             frames[:1].clone(), frames[None].clone(), m[None].clone(), torch.tensor([-1]), torch.tensor([False])
         )
+
+
+class FixedEpisodes:
+    """An episode source that hands out the rows of one EpisodeBatch in turn (evaluation, playback, tests)."""
+
+    def __init__(self, batch: EpisodeBatch):
+        self.batch, self.next = batch, 0
+
+    def sample(self, n: int) -> EpisodeBatch:
+        """The next n episodes, cycling."""
+        rows = (torch.arange(n) + self.next) % self.batch.init.shape[0]
+        self.next = int(rows[-1]) + 1
+        b = self.batch
+        return EpisodeBatch(b.init[rows], b.directive[rows], b.mask[rows], b.preset[rows], b.fallen[rows])

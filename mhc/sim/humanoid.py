@@ -32,6 +32,7 @@ class BulletHumanoid:
             body = spec.body_index(info[12].decode())
             self.joint_of_body[body] = j
             self.kind_of_body[body] = info[2]
+        self.body_of_link = {j: b for b, j in self.joint_of_body.items()}
 
     def set_pose(self, root_pos: np.ndarray, root_quat: np.ndarray, joint_quat: np.ndarray) -> None:
         """Place the humanoid at root_pos (3,), root_quat (4,) xyzw, local rotations (J, 4); velocities zero."""

@@ -58,6 +58,12 @@ class SimState:
     dof_vel: np.ndarray
 
 
+def empty_state(n: int) -> SimState:
+    """A zeroed state of n humanoids (identity rotations)."""
+    return SimState(np.zeros((n, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)),
+                    np.tile([0.0, 0.0, 0.0, 1.0], (n, spec.NUM_BODIES, 1)), np.zeros((n, spec.NUM_DOFS)))  # fmt: skip
+
+
 class BulletWorld:
     """N humanoids in one PyBullet DIRECT client."""
 
@@ -77,6 +83,7 @@ class BulletWorld:
         self.bodies = [b for b, _ in order if first.kind_of_body[b] != p.JOINT_FIXED]  # actuated, in joint order
         self.joints = [first.joint_of_body[b] for b in self.bodies]
         self._gains()
+        self._state_columns()
         # Stable PD reads targetVelocities; left out, PyBullet does not treat them as zero (measured: the
         # hanging humanoid swings ~0.9 rad off its targets even at 240 Hz).
         self.zero_velocity = [[0.0] * len(f) for f in self.max_force]
@@ -84,12 +91,14 @@ class BulletWorld:
             self._release_default_motors(h)
 
     def _disable_cross_collisions(self) -> None:
-        links = [-1] + sorted(self.humanoids[0].joint_of_body.values())
-        for i, a in enumerate(self.humanoids):
-            for b in self.humanoids[i + 1 :]:
-                for la in links:
-                    for lb in links:
-                        p.setCollisionFilterPair(a.id, b.id, la, lb, 0, physicsClientId=self.client)
+        """Humanoids collide with the plane only: group 2 / mask 1 against the plane's group 1 / mask 2 (Bullet
+        pairs collide when each one's group meets the other's mask). Per-pair filters cost ~240 µs a call here,
+        O(N² · links²) of them: minutes at N = 64."""
+        c = self.client
+        p.setCollisionFilterGroupMask(self.plane, -1, 1, 2, physicsClientId=c)
+        for h in self.humanoids:
+            for link in [-1, *h.joint_of_body.values()]:
+                p.setCollisionFilterGroupMask(h.id, link, 2, 1, physicsClientId=c)
 
     def _gains(self) -> None:
         self.kp, self.kd, self.max_force = [], [], []
@@ -130,20 +139,20 @@ class BulletWorld:
                 p.resetJointState(h.id, j, angle, float(state.dof_vel[row, col]), physicsClientId=c)
                 col += 1
 
-    def step(self, joint_targets: np.ndarray) -> np.ndarray:
-        """Advance one control step toward targets (N, J, 4) local quaternions; returns |τ| summed (N,) per
-        physics step, averaged over the substeps (for the energy cost)."""
-        targets = [self._targets(joint_targets[i]) for i in range(len(self.humanoids))]
-        torque = np.zeros(len(self.humanoids))
+    def step(self, joint_targets: np.ndarray | None) -> None:
+        """Advance one control step toward targets (N, J, 4) local quaternions; None = no torques (limp).
+
+        PyBullet reports zero applied torque under stable PD, so the env estimates torques from the PD law."""
+        targets = None if joint_targets is None else [self._targets(q) for q in joint_targets]
         for _ in range(self.config.substeps):
-            for h, tgt in zip(self.humanoids, targets, strict=True):
-                p.setJointMotorControlMultiDofArray(
-                    h.id, self.joints, p.STABLE_PD_CONTROL, targetPositions=tgt, targetVelocities=self.zero_velocity,
-                    positionGains=self.kp, velocityGains=self.kd, forces=self.max_force, physicsClientId=self.client,
-                )  # fmt: skip
+            if targets is not None:
+                for h, tgt in zip(self.humanoids, targets, strict=True):
+                    p.setJointMotorControlMultiDofArray(
+                        h.id, self.joints, p.STABLE_PD_CONTROL, targetPositions=tgt,
+                        targetVelocities=self.zero_velocity, positionGains=self.kp, velocityGains=self.kd,
+                        forces=self.max_force, physicsClientId=self.client,
+                    )  # fmt: skip
             p.stepSimulation(physicsClientId=self.client)
-            torque += self._applied_torque()
-        return torque / self.config.substeps
 
     def _targets(self, joint_quat: np.ndarray) -> list[list[float]]:
         out = []
@@ -155,53 +164,68 @@ class BulletWorld:
                 out.append([hinge_angle(q)])
         return out
 
-    def _applied_torque(self) -> np.ndarray:
-        total = np.zeros(len(self.humanoids))
-        for i, h in enumerate(self.humanoids):
-            for state in p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=self.client):
-                total[i] += np.abs(state[3]).sum()
-        return total
+    def _state_columns(self) -> None:
+        """Where each body's joint state sits in the flattened getJointStatesMultiDof positions."""
+        kinds = self.humanoids[0].kind_of_body
+        self._ball_bodies, self._ball_cols, self._hinge_bodies, self._hinge_cols, col = [], [], [], [], 0
+        for b in self.bodies:
+            if kinds[b] == p.JOINT_SPHERICAL:
+                self._ball_bodies.append(b)
+                self._ball_cols.append(list(range(col, col + 4)))
+                col += 4
+            else:
+                self._hinge_bodies.append(b)
+                self._hinge_cols.append(col)
+                col += 1
+        self._position_width = col
 
-    def read_state(self) -> SimState:
-        """Every humanoid's state as numpy arrays (N, ...)."""
+    def read_state(self, out: SimState | None = None) -> SimState:
+        """Every humanoid's state as numpy arrays (N, ...), written into `out` when given.
+
+        The PyBullet calls fill flat arrays; the conversions run once, vectorised over the humanoids."""
         n, c = len(self.humanoids), self.client
-        out = SimState(np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n, 3)),
-                       np.tile([0.0, 0.0, 0.0, 1.0], (n, spec.NUM_BODIES, 1)), np.zeros((n, spec.NUM_DOFS)))  # fmt: skip
+        out = out or empty_state(n)
+        base = np.empty((n, 13))
+        positions = np.empty((n, self._position_width))
         for i, h in enumerate(self.humanoids):
-            base, quat = p.getBasePositionAndOrientation(h.id, physicsClientId=c)
-            rot = np.asarray(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
-            out.root_pos[i] = np.asarray(base) - rot @ h.base_com
-            out.root_quat[i] = quat
-            lin, ang = p.getBaseVelocity(h.id, physicsClientId=c)
-            out.root_ang_vel[i] = ang
-            out.root_lin_vel[i] = np.asarray(lin) + np.cross(ang, -rot @ h.base_com)  # of the pelvis frame
-            col = 0
-            for b, state in zip(
-                self.bodies, p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=c), strict=True
-            ):
-                if len(state[0]) == 4:
-                    out.joint_quat[i, b] = state[0]
-                    out.dof_vel[i, col : col + 3] = state[1]
-                    col += 3
-                else:
-                    half = state[0][0] / 2.0
-                    out.joint_quat[i, b] = (0.0, np.sin(half), 0.0, np.cos(half))
-                    out.dof_vel[i, col] = state[1][0]
-                    col += 1
+            base[i] = sum(p.getBasePositionAndOrientation(h.id, physicsClientId=c), ()) + sum(
+                p.getBaseVelocity(h.id, physicsClientId=c), ()
+            )
+            states = p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=c)
+            positions[i] = [x for s in states for x in s[0]]
+            out.dof_vel[i] = [x for s in states for x in s[1]]
+        quat, ang = base[:, 3:7], base[:, 10:13]
+        com = _rotate(quat, self.humanoids[0].base_com)  # the base frame is the pelvis COM frame
+        out.root_pos[:] = base[:, 0:3] - com
+        out.root_quat[:] = quat
+        out.root_ang_vel[:] = ang
+        out.root_lin_vel[:] = base[:, 7:10] - np.cross(ang, com)  # of the pelvis frame
+        out.joint_quat[:, self._ball_bodies] = positions[:, self._ball_cols]
+        half = positions[:, self._hinge_cols] / 2.0
+        out.joint_quat[:, self._hinge_bodies] = 0.0
+        out.joint_quat[:, self._hinge_bodies, 1] = np.sin(half)
+        out.joint_quat[:, self._hinge_bodies, 3] = np.cos(half)
         return out
 
-    def ground_contacts(self) -> np.ndarray:
-        """(N, J) bool: which bodies touch the ground plane."""
-        out = np.zeros((len(self.humanoids), spec.NUM_BODIES), dtype=bool)
+    def ground_contacts(self, out: np.ndarray | None = None) -> np.ndarray:
+        """(N, J) bool: which bodies touch the ground plane, written into `out` when given."""
+        out = np.zeros((len(self.humanoids), spec.NUM_BODIES), dtype=bool) if out is None else out
+        out[:] = False
         for i, h in enumerate(self.humanoids):
-            body_of_link = {j: b for b, j in h.joint_of_body.items()}
             for contact in p.getContactPoints(h.id, self.plane, physicsClientId=self.client):
-                out[i, body_of_link.get(contact[3], 0)] = True
+                out[i, h.body_of_link.get(contact[3], 0)] = True
         return out
 
     def close(self) -> None:
         """Disconnect the client."""
         p.disconnect(self.client)
+
+
+def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate the vector v (3,) by each quaternion (N, 4) xyzw: v + 2w (u × v) + 2 u × (u × v)."""
+    u, w = quat[:, :3], quat[:, 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
 
 
 def state_from_frames(frames) -> SimState:

@@ -1,0 +1,61 @@
+"""Actions → PD set points: a (N, 28) in [-1, 1] scaled to each DoF's range (mid + a · half-range).
+
+A ball joint's three values are a rotation vector (the layout's dof_pos convention), so its set point is the
+quaternion exp(v); a hinge's value is its angle. This is AMP's scaling: a = 0 is the middle of every range.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from mhc.humanoid import spec
+from mhc.kinematics import dof_to_joint_quat, joint_quat_to_dof
+from mhc.rotations import quat_conjugate, quat_mul
+
+
+def dof_ranges() -> tuple[torch.Tensor, torch.Tensor]:
+    """(lower, upper) (28,) of every DoF in DoF order, radians."""
+    lower = [v for j in spec.actuated_joints() for v in j.lower]
+    upper = [v for j in spec.actuated_joints() for v in j.upper]
+    return torch.tensor(lower), torch.tensor(upper)
+
+
+class ActionMap:
+    """Scales normalised actions to DoF set points and quaternion targets."""
+
+    def __init__(self):
+        lower, upper = dof_ranges()
+        self.mid = (upper + lower) / 2.0
+        self.half = (upper - lower) / 2.0
+
+    def to_dof(self, action: torch.Tensor) -> torch.Tensor:
+        """DoF set points (N, 28) from actions (N, 28); actions outside [-1, 1] are clipped."""
+        return self.mid + action.clamp(-1.0, 1.0) * self.half
+
+    def from_dof(self, dof_pos: torch.Tensor) -> torch.Tensor:
+        """The action (N, 28) whose set points are dof_pos (clipped to [-1, 1])."""
+        return ((dof_pos - self.mid) / self.half).clamp(-1.0, 1.0)
+
+    def to_joint_quat(self, action: torch.Tensor) -> torch.Tensor:
+        """Local joint rotation targets (N, J, 4) xyzw (fixed joints: identity)."""
+        return dof_to_joint_quat(self.to_dof(action))
+
+
+def _per_dof(attribute: str) -> torch.Tensor:
+    return torch.tensor([getattr(j, attribute) for j in spec.actuated_joints() for _ in range(j.num_dofs)])
+
+
+class TorqueEstimate:
+    """|τ|_1 (N,) of the PD law τ = clip(kp e - kd q̇, ±effort) (ball joints: e = log(q⁻¹ q_target), child frame).
+
+    PyBullet reports zero applied torque under stable PD, so the energy cost uses this explicit-PD estimate of
+    the state after the step."""
+
+    def __init__(self, gain_scale: float = 1.0):
+        self.kp, self.kd = _per_dof("kp") * gain_scale, _per_dof("kd") * gain_scale
+        self.effort = _per_dof("effort")
+
+    def __call__(self, target_quat: torch.Tensor, joint_quat: torch.Tensor, dof_vel: torch.Tensor) -> torch.Tensor:
+        error = joint_quat_to_dof(quat_mul(quat_conjugate(joint_quat), target_quat))
+        torque = (self.kp * error - self.kd * dof_vel).clamp(-self.effort, self.effort)
+        return torque.abs().sum(-1)

@@ -1,0 +1,95 @@
+"""Observations: the humanoid's current pose, heading-local, and the directive's next H frames in that frame.
+
+pose (N, POSE_SIZE): root height, root 6D rotation, root linear and angular velocity (all in the heading frame),
+joint 6D rotations, local body positions (the layout's local_pos is already heading-local), DoF velocities.
+
+lookahead (N, H · 2 · LOOK_SIZE): for each of the H frames the directive channels below, moved into the current
+humanoid's heading frame (positions relative to its root in the plane, heights kept), masked entries zeroed,
+followed by the frame's mask (1 = given). Masks may change per frame (video occlusion), so each frame carries its own.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from mhc.layout import LAYOUT
+from mhc.rotations import heading_angle
+
+LOOK_CHANNELS = ("root_pos", "root_rot6d", "root_lin_vel", "root_ang_vel", "root_heading",
+                 "joint_rot6d", "local_pos", "global_pos")  # fmt: skip
+LOOK_INDEX = torch.tensor([i for name in LOOK_CHANNELS for i in LAYOUT.indices(name)])
+LOOK_SIZE = len(LOOK_INDEX)
+POSE_SIZE = 1 + 6 + 3 + 3 + LAYOUT.channel("joint_rot6d").size + LAYOUT.channel("local_pos").size + 28
+
+
+def lookahead_size(horizon: int) -> int:
+    """Length of the lookahead part for H = horizon frames."""
+    return horizon * 2 * LOOK_SIZE
+
+
+def _rotate_xy(v: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """Rotate the x, y of vectors (..., 3) by the angle whose cos, sin broadcast against v[..., 0]."""
+    x, y = v[..., 0], v[..., 1]
+    return torch.stack((cos * x - sin * y, sin * x + cos * y, v[..., 2]), dim=-1)
+
+
+class HeadingFrame:
+    """The heading (yaw) frame of the current root: turn by -yaw about +z, centred on the root's ground point."""
+
+    def __init__(self, frames: torch.Tensor):
+        yaw = heading_angle(LAYOUT.view(frames, "root_quat"))
+        self.cos, self.sin = torch.cos(-yaw), torch.sin(-yaw)
+        self.origin = LAYOUT.view(frames, "root_pos").clone()
+        self.origin[..., 2] = 0.0
+
+    def vectors(self, v: torch.Tensor) -> torch.Tensor:
+        """Directions (N, ..., 3) expressed in the frame."""
+        shape = (-1,) + (1,) * (v.ndim - 2)
+        return _rotate_xy(v, self.cos.view(shape), self.sin.view(shape))
+
+    def points(self, v: torch.Tensor) -> torch.Tensor:
+        """Points (N, ..., 3) expressed in the frame."""
+        shape = (-1,) + (1,) * (v.ndim - 2) + (3,)
+        return self.vectors(v - self.origin.view(shape))
+
+    def rot6d(self, r: torch.Tensor) -> torch.Tensor:
+        """6D rotations (N, ..., 6) expressed in the frame (both columns turned)."""
+        return torch.cat((self.vectors(r[..., :3]), self.vectors(r[..., 3:])), dim=-1)
+
+
+def pose_features(frames: torch.Tensor) -> torch.Tensor:
+    """Current-pose observation (N, POSE_SIZE) from simulated frames (N, F)."""
+    frame = HeadingFrame(frames)
+    v = lambda name: LAYOUT.view(frames, name)  # noqa: E731
+    n = frames.shape[0]
+    return torch.cat((
+        v("root_pos")[:, 2:3],
+        frame.rot6d(v("root_rot6d")),
+        frame.vectors(v("root_lin_vel")),
+        frame.vectors(v("root_ang_vel")),
+        v("joint_rot6d").reshape(n, -1),
+        v("local_pos").reshape(n, -1),
+        v("dof_vel"),
+    ), dim=-1)  # fmt: skip
+
+
+def lookahead_features(current: torch.Tensor, window: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Lookahead observation (N, H · 2 · LOOK_SIZE) of directive frames window (N, H, F) with masks (N, H, F),
+    relative to the current simulated frames (N, F). Masked values are never read."""
+    frame = HeadingFrame(current)
+    values = torch.where(mask, window, torch.zeros((), dtype=window.dtype))
+    out = values.clone()
+    put = lambda name, x: LAYOUT.view(out, name).copy_(x)  # noqa: E731
+    v = lambda name: LAYOUT.view(values, name)  # noqa: E731
+    put("root_pos", frame.points(v("root_pos")))
+    put("root_rot6d", frame.rot6d(v("root_rot6d")))
+    put("root_lin_vel", frame.vectors(v("root_lin_vel")))
+    put("root_ang_vel", frame.vectors(v("root_ang_vel")))
+    heading = v("root_heading")
+    c, s = frame.cos[:, None], frame.sin[:, None]
+    put("root_heading", torch.stack((c * heading[..., 0] - s * heading[..., 1],
+                                     s * heading[..., 0] + c * heading[..., 1]), dim=-1))  # fmt: skip
+    n, h = window.shape[:2]
+    put("global_pos", frame.points(v("global_pos").reshape(n, -1, 3)).reshape(n, h, -1, 3))
+    out = torch.where(mask, out, torch.zeros((), dtype=out.dtype))  # turned zeros stay zero except the origin shift
+    return torch.cat((out[..., LOOK_INDEX], mask[..., LOOK_INDEX].to(out.dtype)), dim=-1).reshape(n, -1)

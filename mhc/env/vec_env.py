@@ -1,0 +1,161 @@
+"""The vectorised humanoid env: directives in, batched torch observations and reward terms out.
+
+Data flow per control step (all envs at once, torch except the PyBullet calls inside the physics pool):
+actions → PD targets → physics (2 substeps at 60 Hz) → state → frames in the layout (FK) → rewards,
+termination → auto-reset of finished envs from the episode source → observations.
+
+Time index t of an env is the directive frame the humanoid should be at now; its lookahead is frames t+1..t+H.
+Directives are padded with their last frame so the lookahead never runs off the end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from mhc.env.actions import ActionMap, TorqueEstimate
+from mhc.env.observations import POSE_SIZE, lookahead_features, lookahead_size, pose_features
+from mhc.env.termination import detect_blowup, detect_fall
+from mhc.episodes import EpisodeBatch
+from mhc.layout import LAYOUT
+from mhc.rewards import compute_energy_cost, compute_reward, compute_tracking_reward
+from mhc.sim.pool import PhysicsPool
+from mhc.sim.world import PhysicsConfig, frames_from_state, state_from_frames
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """horizon: lookahead frames H; episode_length: directive frames L per episode; early_termination: end
+    episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
+    catch-up training."""
+
+    horizon: int = 10
+    episode_length: int = 300
+    early_termination: bool = True
+    no_termination_fraction: float = 0.0
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+
+
+class HumanoidVecEnv:
+    """num_envs humanoids over `workers` physics processes; episodes come from `source.sample(k)`
+    (an EpisodeSampler, or anything returning an EpisodeBatch)."""
+
+    def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
+        self.num_envs, self.source, self.config = num_envs, source, config
+        self.pool = PhysicsPool(num_envs, workers, config.physics)
+        self.actions = ActionMap()
+        self.torque = TorqueEstimate(config.physics.gain_scale)
+        n, length = num_envs, config.episode_length + config.horizon
+        self.directive = torch.zeros(n, length, LAYOUT.size)
+        self.mask = torch.zeros(n, length, LAYOUT.size, dtype=torch.bool)
+        self.last_frame = torch.zeros(n, dtype=torch.long)  # index of each directive's real last frame
+        self.t = torch.zeros(n, dtype=torch.long)
+        self.frames = torch.zeros(n, LAYOUT.size)
+        self.prev_action = torch.zeros(n, 28)
+        self.terminate_on_fall = torch.full((n,), config.early_termination)
+        keep = int(round(n * config.no_termination_fraction))
+        if keep:
+            self.terminate_on_fall[n - keep :] = False
+        self.fallen_start = torch.zeros(n, dtype=torch.bool)
+        self.blowups = 0
+        self.observation_size = POSE_SIZE + lookahead_size(config.horizon)
+
+    # -- episodes -------------------------------------------------------------------------------------------
+
+    def reset(self) -> torch.Tensor:
+        """Start a new episode in every env; returns the observations (N, O)."""
+        self.start_episodes(torch.arange(self.num_envs), self.source.sample(self.num_envs))
+        return self.observe()
+
+    def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
+        """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
+        k, length = len(env_ids), episodes.directive.shape[1]
+        if length > self.config.episode_length:
+            raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
+        mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None].expand(-1, length, -1)
+        pad = self.directive.shape[1] - length
+        self.directive[env_ids] = torch.cat((episodes.directive, episodes.directive[:, -1:].expand(-1, pad, -1)), 1)
+        self.mask[env_ids] = torch.cat((mask, mask[:, -1:].expand(-1, pad, -1)), 1)
+        self.last_frame[env_ids] = length - 1
+        self.t[env_ids] = 0
+        self.prev_action[env_ids] = 0.0
+        self.fallen_start[env_ids] = episodes.fallen
+        self.pool.reset(env_ids.numpy(), state_from_frames(episodes.init))
+        self.frames[env_ids] = episodes.init.float()
+        del k
+
+    # -- stepping -------------------------------------------------------------------------------------------
+
+    def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        """Advance every env one control step with actions (N, 28) in [-1, 1].
+
+        Returns observations (N, O) (of the new episode where one ended), rewards (N,) without the style term,
+        done (N,) bool, and info: per-term rewards, "fall", "timeout", "invalid" (blown up: reset, and not to be
+        trained on), "final_obs" (the observation before an auto-reset), the running "blowups" count."""
+        action = action.detach().float().clamp(-1.0, 1.0)
+        target_quat = self.actions.to_joint_quat(action)
+        self.pool.step(target_quat.double().numpy())
+        state = self.pool.state
+        self.frames = frames_from_state(state)
+        self.t += 1
+        rows = torch.arange(self.num_envs)
+        target, mask = self.directive[rows, self.t], self.mask[rows, self.t]
+        invalid = detect_blowup(self.frames)
+        if invalid.any():  # keep NaN out of every kernel below; these rows are reset and dropped
+            self.frames[invalid] = target[invalid]
+        tracking = compute_tracking_reward(self.frames, target, mask)
+        torque = self.torque(target_quat, torch.from_numpy(state.joint_quat).float(),
+                             torch.from_numpy(state.dof_vel).float())  # fmt: skip
+        energy = compute_energy_cost(action, self.prev_action, torque)
+        reward = compute_reward(tracking, torch.zeros(self.num_envs), energy)
+        self.prev_action = action
+        contacts = torch.from_numpy(self.pool.contacts.copy())
+        fall = detect_fall(self.frames, target, mask, contacts) & self.terminate_on_fall
+        timeout = self.t >= self.last_frame
+        done = fall | timeout | invalid
+        final_obs = self.observe()
+        info = {
+            "tracking": tracking.total, "r_height": tracking.height, "r_orientation": tracking.orientation,
+            "r_velocity": tracking.velocity, "r_joints": tracking.joints, "energy": energy, "torque_l1": torque,
+            "fall": fall, "timeout": timeout & ~fall & ~invalid, "invalid": invalid, "final_obs": final_obs,
+            "fallen_start": self.fallen_start.clone(),
+        }  # fmt: skip
+        obs = final_obs
+        if done.any():
+            ids = torch.nonzero(done).squeeze(1)
+            self.blowups += int(invalid.sum())
+            self.start_episodes(ids, self.source.sample(len(ids)))
+            obs = final_obs.clone()
+            obs[ids] = self.observe(ids)
+        info["blowups"] = self.blowups
+        return obs, reward, done, info
+
+    def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
+        """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
+        ids = torch.arange(self.num_envs) if env_ids is None else env_ids
+        frames = self.frames[ids]
+        idx = self.t[ids, None] + torch.arange(1, self.config.horizon + 1)
+        window, mask = self.directive[ids[:, None], idx], self.mask[ids[:, None], idx]
+        return torch.cat((pose_features(frames), lookahead_features(frames, window, mask)), dim=-1)
+
+    def current_targets(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Directive frames (N, F) and masks (N, F) at each env's t."""
+        rows = torch.arange(self.num_envs)
+        return self.directive[rows, self.t], self.mask[rows, self.t]
+
+    def close(self) -> None:
+        """Stop the physics workers."""
+        self.pool.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def sim_state_arrays(env: HumanoidVecEnv) -> dict[str, np.ndarray]:
+    """A copy of the physics state of every env (for tests and debugging)."""
+    return {k: v.copy() for k, v in vars(env.pool.state).items()}

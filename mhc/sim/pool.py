@@ -1,0 +1,161 @@
+"""Physics for many envs: P worker processes, each a BulletWorld of N humanoids, exchanging through shared memory.
+
+The trainer's process keeps every env's logic (observations, rewards, resets) batched in torch; workers only
+run PyBullet: reset some humanoids to given states, step all toward given targets, and write back the state and
+ground contacts. With workers=1 the world lives in the calling process (no copies, no processes).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import fields
+from multiprocessing import shared_memory
+
+import numpy as np
+
+from mhc.humanoid import spec
+from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state
+
+_J, _D = spec.NUM_BODIES, spec.NUM_DOFS
+
+
+def _buffer_shapes(n: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    shapes = {f"state_{f.name}": (getattr(empty_state(1), f.name).shape[1:], np.float64) for f in fields(SimState)}
+    shapes = {k: ((n, *s), t) for k, (s, t) in shapes.items()}
+    shapes.update({f"reset_{k[6:]}": v for k, v in shapes.items()})
+    shapes["targets"] = ((n, _J, 4), np.float64)
+    shapes["reset_flag"] = ((n,), np.bool_)
+    shapes["contacts"] = ((n, _J), np.bool_)
+    return shapes
+
+
+class _Buffers:
+    """Named numpy arrays over one shared-memory block (created by the parent, attached by a worker)."""
+
+    def __init__(self, n: int, name: str | None = None):
+        self.shapes = _buffer_shapes(n)
+        sizes = {k: int(np.prod(s)) * np.dtype(t).itemsize for k, (s, t) in self.shapes.items()}
+        total = sum(-(-v // 64) * 64 for v in sizes.values())
+        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=total)
+        self.arrays, offset = {}, 0
+        for k, (shape, dtype) in self.shapes.items():
+            self.arrays[k] = np.ndarray(shape, dtype=dtype, buffer=self.shm.buf, offset=offset)
+            offset += -(-sizes[k] // 64) * 64
+
+    def state(self, prefix: str, rows: slice = slice(None)) -> SimState:
+        """The SimState views of `prefix` ("state" or "reset") over some rows."""
+        return SimState(*(self.arrays[f"{prefix}_{f.name}"][rows] for f in fields(SimState)))
+
+
+def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> None:
+    """Run one command on the rows this world owns."""
+    flags = buffers.arrays["reset_flag"][rows]
+    if command == "reset":
+        reset = buffers.state("reset", rows)
+        for i in np.flatnonzero(flags):
+            world.reset(int(i), reset, int(i))
+    elif command == "step":
+        world.step(buffers.arrays["targets"][rows])
+    elif command == "limp":
+        world.step(None)
+    world.read_state(buffers.state("state", rows))
+    world.ground_contacts(buffers.arrays["contacts"][rows])
+
+
+def _worker_main(conn, shm_name: str, total: int, rows: slice, config: PhysicsConfig) -> None:
+    buffers = _Buffers(total, shm_name)
+    world = BulletWorld(rows.stop - rows.start, config)
+    try:
+        while True:
+            command = conn.recv()
+            if command == "close":
+                break
+            try:
+                _serve(world, buffers, rows, command)
+                conn.send(None)
+            except Exception as error:  # report, keep serving: the parent decides
+                conn.send(f"{type(error).__name__}: {error}")
+    finally:
+        world.close()
+        buffers.shm.close()
+
+
+class PhysicsPool:
+    """num_envs humanoids split over `workers` processes (1 = in this process)."""
+
+    def __init__(self, num_envs: int, workers: int = 1, config: PhysicsConfig = PhysicsConfig()):
+        if num_envs < workers or workers < 1:
+            raise ValueError(f"need at least one env per worker: {num_envs} envs, {workers} workers")
+        self.num_envs, self.config = num_envs, config
+        self.buffers = _Buffers(num_envs)
+        bounds = np.linspace(0, num_envs, workers + 1).round().astype(int)
+        self.rows = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self.world, self.procs, self.conns = None, [], []
+        if workers == 1:
+            self.world = BulletWorld(num_envs, config)
+        else:
+            ctx = mp.get_context("spawn")  # no fork of the trainer's torch threads
+            for rows in self.rows:
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker_main, args=(child, self.buffers.shm.name, num_envs, rows, config),
+                                   daemon=True)  # fmt: skip
+                proc.start()
+                self.procs.append(proc)
+                self.conns.append(parent)
+        self.state = self.buffers.state("state")
+        self.contacts = self.buffers.arrays["contacts"]
+
+    def _run(self, command: str) -> None:
+        if self.world is not None:
+            _serve(self.world, self.buffers, slice(None), command)
+            return
+        for conn in self.conns:
+            conn.send(command)
+        errors = [conn.recv() for conn in self.conns]
+        failed = [e for e in errors if e is not None]
+        if failed:
+            raise RuntimeError(f"physics worker failed: {failed[0]}")
+
+    def reset(self, env_ids: np.ndarray, state: SimState) -> None:
+        """Put envs env_ids (K,) in the states (K, ...); the pool's state then holds every env's state."""
+        flags = self.buffers.arrays["reset_flag"]
+        flags[:] = False
+        flags[env_ids] = True
+        target = self.buffers.state("reset")
+        for f in fields(SimState):
+            getattr(target, f.name)[env_ids] = getattr(state, f.name)
+        self._run("reset")
+
+    def step(self, joint_targets: np.ndarray | None) -> None:
+        """One control step of every env toward targets (N, J, 4); None: no torques. Updates state, contacts."""
+        if joint_targets is None:
+            self._run("limp")
+        else:
+            self.buffers.arrays["targets"][:] = joint_targets
+            self._run("step")
+
+    def close(self) -> None:
+        """Stop the workers and free the shared memory."""
+        if self.world is not None:
+            self.world.close()
+            self.world = None
+        for conn in self.conns:
+            try:
+                conn.send("close")
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self.procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        self.procs, self.conns = [], []
+        if self.buffers is not None:
+            self.buffers.shm.close()
+            self.buffers.shm.unlink()
+            self.buffers = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,161 @@
+"""The vectorised env: action scaling, torque estimate, heading-frame observations, masks, resets, termination,
+determinism, and workers that agree with the in-process world."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from mhc.augment import MPlus, build_pairs, yaw_frames
+from mhc.env.actions import ActionMap, TorqueEstimate, dof_ranges
+from mhc.env.observations import LOOK_SIZE, POSE_SIZE, lookahead_features, pose_features
+from mhc.env.termination import detect_blowup, detect_fall
+from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
+from mhc.episodes import EpisodeBatch, EpisodeSampler, FixedEpisodes
+from mhc.humanoid import spec
+from mhc.kinematics import dof_to_joint_quat
+from mhc.layout import LAYOUT
+from mhc.masks import preset_mask
+from mhc.sim.world import frames_from_state
+
+KNEE = list(spec.dof_names()).index("right_knee")
+
+
+def _episodes(motion, start: int = 0, length: int = 60, mask: str = "full") -> EpisodeBatch:
+    frames = motion.frames[start : start + length]
+    return EpisodeBatch(frames[:1].clone(), frames[None].clone(), preset_mask(mask)[None], torch.tensor([-1]),
+                        torch.tensor([False]))  # fmt: skip
+
+
+def test_actions_scale_to_the_joint_ranges():
+    lower, upper = dof_ranges()
+    actions = ActionMap()
+    assert torch.allclose(actions.to_dof(-torch.ones(1, 28)), lower[None])
+    assert torch.allclose(actions.to_dof(torch.ones(1, 28)), upper[None])
+    assert actions.to_dof(torch.zeros(1, 28))[0, KNEE] == pytest.approx(math.radians(80))  # knee 0..160 deg
+    dof = lower + (upper - lower) * torch.rand(5, 28)
+    assert torch.allclose(actions.to_dof(actions.from_dof(dof)), dof, atol=1e-6)
+
+
+def test_torque_estimate_is_the_pd_law_by_hand():
+    target = torch.zeros(1, 28)
+    target[0, KNEE] = 0.1
+    vel = torch.zeros(1, 28)
+    vel[0, KNEE] = 0.2
+    joint_quat = dof_to_joint_quat(torch.zeros(1, 28))
+    # knee: kp 500, kd 50 -> |500 * 0.1 - 50 * 0.2| = 40 N·m; nothing else moves
+    assert TorqueEstimate()(dof_to_joint_quat(target), joint_quat, vel).item() == pytest.approx(40.0, abs=1e-3)
+    target[0, KNEE] = 1.0  # 500 N·m asked, the knee's effort limit is 150
+    vel[0, KNEE] = 0.0
+    assert TorqueEstimate()(dof_to_joint_quat(target), joint_quat, vel).item() == pytest.approx(150.0, abs=1e-3)
+
+
+def test_observations_do_not_change_when_the_whole_world_turns(deepmimic_dataset):
+    frames = deepmimic_dataset.get("humanoid3d_run").frames[:12]
+    current, window = frames[:1], frames[None, 1:11]
+    mask = preset_mask("full+keypoints").expand(1, 10, -1)
+    angle = torch.tensor([1.1])
+    pivot, goal = torch.zeros(1, 2), torch.tensor([[3.0, -2.0]])
+    turned_current = yaw_frames(current, angle, pivot, goal)
+    turned_window = yaw_frames(window[0], angle.expand(10), pivot.expand(10, 2), goal.expand(10, 2))[None]
+    assert torch.allclose(pose_features(current), pose_features(turned_current), atol=1e-4)
+    a = lookahead_features(current, window, mask)
+    b = lookahead_features(turned_current, turned_window, mask)
+    assert (a - b).abs().max() < 1e-4
+
+
+def test_the_current_frame_as_its_own_lookahead_sits_at_the_origin(deepmimic_dataset):
+    frame = deepmimic_dataset.get("humanoid3d_walk").frames[7:8]
+    out = lookahead_features(frame, frame[None], preset_mask("full")[None, None]).view(2, LOOK_SIZE)
+    root = out[0, :3]
+    assert torch.allclose(root[:2], torch.zeros(2), atol=1e-6) and root[2] == pytest.approx(float(frame[0, 2]))
+    assert torch.allclose(out[0, 15:17], torch.tensor([1.0, 0.0]), atol=1e-6)  # heading relative to itself
+
+
+def test_masked_directive_values_never_reach_the_observation(deepmimic_dataset):
+    frames = deepmimic_dataset.get("humanoid3d_walk").frames[:11]
+    mask = preset_mask("vr").expand(1, 10, -1)
+    window = frames[None, 1:].clone()
+    garbage = window.clone()
+    garbage[~mask] = float("nan")
+    a, b = lookahead_features(frames[:1], window, mask), lookahead_features(frames[:1], garbage, mask)
+    assert torch.equal(a, b)
+    assert POSE_SIZE == pose_features(frames[:1]).shape[1]
+
+
+def test_blowups_are_detected_by_hand_built_cases():
+    frames = torch.zeros(3, LAYOUT.size)
+    frames[1, 0] = float("nan")
+    LAYOUT.view(frames, "dof_vel")[2, 5] = 99.0
+    assert detect_blowup(frames).tolist() == [False, True, True]
+
+
+def test_fall_fires_on_a_body_contact_unless_the_directive_is_near_the_ground(deepmimic_dataset):
+    walk = deepmimic_dataset.get("humanoid3d_walk").frames[:1]
+    contacts = torch.zeros(1, spec.NUM_BODIES, dtype=torch.bool)
+    contacts[0, spec.body_index("head")] = True
+    full = preset_mask("full")[None]
+    assert detect_fall(walk, walk, full, contacts).item()
+    contacts[0, spec.body_index("head")] = False
+    contacts[0, spec.body_index("right_foot")] = True
+    assert not detect_fall(walk, walk, full, contacts).item()
+    lying = deepmimic_dataset.get("humanoid3d_getup_facedown").frames[:1]
+    contacts[0, spec.body_index("torso")] = True
+    assert not detect_fall(lying, lying, full, contacts).item()
+    dropped = walk.clone()
+    LAYOUT.view(dropped, "root_pos")[0, 2] -= 0.6
+    assert detect_fall(dropped, walk, full, torch.zeros_like(contacts)).item()
+
+
+def test_env_starts_at_the_episode_state_and_ends_a_limp_fall(deepmimic_dataset):
+    walk = deepmimic_dataset.get("humanoid3d_walk")
+    with HumanoidVecEnv(1, FixedEpisodes(_episodes(walk, length=90))) as env:
+        obs = env.reset()
+        assert obs.shape == (1, env.observation_size) and torch.isfinite(obs).all()
+        back = frames_from_state(env.pool.state)
+        assert (back - walk.frames[:1]).abs().max() < 1e-4
+        limp = env.actions.from_dof(torch.zeros(1, 28))
+        falls = 0
+        for _ in range(89):
+            _, reward, done, info = env.step(limp)
+            falls += int(info["fall"].sum())
+            if done.any():
+                break
+        assert falls == 1 and torch.isfinite(reward).all()
+
+
+def test_a_getup_clip_lying_start_does_not_terminate(deepmimic_dataset):
+    getup = deepmimic_dataset.get("humanoid3d_getup_facedown")
+    with HumanoidVecEnv(1, FixedEpisodes(_episodes(getup, length=30))) as env:
+        env.reset()
+        hold = env.actions.from_dof(LAYOUT.view(getup.frames[:1], "dof_pos"))
+        for _ in range(5):
+            _, _, done, info = env.step(hold)
+            assert not info["fall"].any()
+
+
+def _rollout(deepmimic_dataset, workers: int, steps: int = 20) -> torch.Tensor:
+    dataset = deepmimic_dataset
+    sampler = EpisodeSampler(MPlus(dataset, build_pairs(dataset, 8, seed=0)), p_fallen=0.0, seed=3)
+    generator = torch.Generator().manual_seed(0)
+    out = []
+    with HumanoidVecEnv(4, sampler, EnvConfig(episode_length=300), workers=workers) as env:
+        out.append(env.reset())
+        for _ in range(steps):
+            obs, reward, _, _ = env.step(torch.rand(4, 28, generator=generator) * 2 - 1)
+            out += [obs, reward[:, None]]
+    return torch.cat(out, 1)
+
+
+def test_the_same_seed_gives_the_same_rollout(deepmimic_dataset):
+    assert torch.equal(_rollout(deepmimic_dataset, 1), _rollout(deepmimic_dataset, 1))
+
+
+def test_two_worker_processes_match_one_in_process_world(deepmimic_dataset):
+    """Split over two clients the solver visits contacts in another order: measured equal to ~1e-6 m, which
+    random actions amplify chaotically after ~6 steps (one env then falls a step earlier), so compare 5 steps."""
+    a, b = _rollout(deepmimic_dataset, 1, steps=5), _rollout(deepmimic_dataset, 2, steps=5)
+    assert np.abs((a - b).numpy()).max() < 1e-4
