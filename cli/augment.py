@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 
-from cli.common import EXIT_OK, add_stage_parser, add_json_flag, fail, print_json
+from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, print_json
 from mhc.augment import MPlus, build_pairs, save_mplus
 from mhc.dataset import load_dataset
 

@@ -8,8 +8,7 @@ examples:
 
 from __future__ import annotations
 
-
-from cli.common import EXIT_OK, add_stage_parser, add_json_flag, fail, print_json
+from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, print_json
 from mhc.dataset import load_dataset
 from mhc.humanoid import spec
 from mhc.humanoid.urdf import kinematic_urdf_path, sim_urdf_path

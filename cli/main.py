@@ -28,7 +28,7 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from cli import augment, directive, info, prepare_data, show  # noqa: E402
+from cli import augment, directive, info, prepare_data, show
 
 STAGES = (prepare_data, augment, directive, show, info)
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 
-from cli.common import EXIT_OK, add_stage_parser, EXIT_SOME_FAILED, add_json_flag, fail, print_json, progress
+from cli.common import EXIT_OK, EXIT_SOME_FAILED, add_json_flag, add_stage_parser, fail, print_json, progress
 from mhc.dataset import save_dataset
 from mhc.formats import READERS, MotionFormatError
 from mhc.prepare import expand_inputs, prepare, resolve_manifest

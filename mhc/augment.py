@@ -12,7 +12,7 @@ import hashlib
 import random
 from collections import OrderedDict
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -117,7 +117,7 @@ def combine(lower: Motion, upper: Motion) -> Motion:
     )
 
 
-@lru_cache(maxsize=None)
+@cache
 def _planar_pairs() -> tuple[torch.Tensor, torch.Tensor, int]:
     """Flat indices of the (x, y) parts of every world-frame vector in the layout, points first.
 

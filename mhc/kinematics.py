@@ -9,7 +9,7 @@ triples (intrinsic xyz Euler), which reproduce the same rotation exactly.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import torch
 
@@ -26,7 +26,7 @@ from mhc.rotations import (
 )
 
 
-@lru_cache(maxsize=None)
+@cache
 def _dof_slots() -> tuple[tuple[int, str, int], ...]:
     """(body index, joint kind, first DoF index) for each actuated joint, in DoF order."""
     slots, start = [], 0
@@ -36,7 +36,7 @@ def _dof_slots() -> tuple[tuple[int, str, int], ...]:
     return tuple(slots)
 
 
-@lru_cache(maxsize=None)
+@cache
 def dof_index_groups() -> tuple[list[int], list[list[int]], list[int], list[int]]:
     """(ball-joint bodies, their DoF index triples, hinge bodies, their DoF indices)."""
     ball_bodies, ball_dofs, hinge_bodies, hinge_dofs = [], [], [], []
@@ -133,7 +133,7 @@ def _fk_chunk(root_pos: torch.Tensor, root_quat: torch.Tensor, joint_quat: torch
     return torch.stack([torch.stack(p, -1) for p in pos], 1), torch.stack([torch.stack(q, -1) for q in rot], 1)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _compiled_fk_chunk():
     """The FK kernel fused by torch.compile: ~1.3 M frames/s per core here against ~0.7 M eager.
 
@@ -185,7 +185,7 @@ def _mul_add(v: float, w, t_own, a, t_a, b, t_b):
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def _support_points() -> tuple[tuple[int, ...], tuple[tuple[float, float, float], ...], tuple[float, ...]]:
     """Every collision shape as points with a radius: sphere = centre, capsule = its two ends, box = 8 corners."""
     bodies, points, radii = [], [], []

@@ -7,7 +7,7 @@ root channel is never joint-masked.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import torch
 
@@ -55,7 +55,7 @@ def preset_mask(name: str) -> torch.Tensor:
     return mask
 
 
-@lru_cache(maxsize=None)
+@cache
 def _body_position_indices() -> torch.Tensor:
     """(J, 6): for each body, its flat indices in local_pos and global_pos."""
     rows = [LAYOUT.indices("local_pos", [b]) + LAYOUT.indices("global_pos", [b]) for b in spec.BODY_NAMES]

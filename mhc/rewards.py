@@ -62,7 +62,7 @@ def compute_tracking_reward(sim: torch.Tensor, target: torch.Tensor, mask: torch
     Masked directive values are never read (they are replaced by the simulated values first).
     """
     target = torch.where(mask, target, sim)  # a masked entry contributes zero error and cannot be NaN
-    view = lambda x, name: LAYOUT.view(x, name)  # noqa: E731
+    view = lambda x, name: LAYOUT.view(x, name)
     m_h = view(mask, "root_pos")[:, 2].float()
     r_h = torch.exp(-8.0 * m_h * (view(sim, "root_pos")[:, 2] - view(target, "root_pos")[:, 2]).abs())
 
@@ -83,7 +83,7 @@ def compute_tracking_reward(sim: torch.Tensor, target: torch.Tensor, mask: torch
 
 def _joint_term(sim: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Σ_j exp(-40 m_j Δ_j) / Σ_j m_j, Δ_j from the first selected of global_pos, local_pos, joint_rot6d."""
-    view = lambda x, name: LAYOUT.view(x, name)  # noqa: E731
+    view = lambda x, name: LAYOUT.view(x, name)
     chosen = torch.zeros(sim.shape[0], spec.NUM_BODIES, dtype=torch.bool)
     delta = torch.zeros(sim.shape[0], spec.NUM_BODIES)
     for name in ("global_pos", "local_pos", "joint_rot6d"):

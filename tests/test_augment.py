@@ -7,8 +7,17 @@ import math
 import pytest
 import torch
 
-from mhc.augment import (LOWER_DOFS, MPlus, build_pairs, combine, load_mplus, loop_to_length, rotate_yaw,
-                         save_mplus, yaw_frames)  # fmt: skip
+from mhc.augment import (
+    LOWER_DOFS,
+    MPlus,
+    build_pairs,
+    combine,
+    load_mplus,
+    loop_to_length,
+    rotate_yaw,
+    save_mplus,  # fmt: skip
+    yaw_frames,
+)
 from mhc.dataset import save_dataset
 from mhc.humanoid import spec
 from mhc.rotations import quat_rotate, yaw_quat
@@ -33,7 +42,7 @@ def test_combined_clip_takes_legs_from_a_and_arms_from_b(deepmimic_dataset):
     both = combine(walk, punch)
     assert both.num_frames == punch.num_frames  # the walk loops, so it is extended to the punch's length
     walk_long = loop_to_length(walk, both.num_frames)
-    rel = lambda m: m.channel("global_pos") - m.channel("root_pos")[:, None]  # noqa: E731
+    rel = lambda m: m.channel("global_pos") - m.channel("root_pos")[:, None]
     assert torch.allclose(rel(both)[:, LOWER_BODIES], rel(walk_long)[:, LOWER_BODIES], atol=1e-5)
     assert torch.allclose(
         both.channel("joint_rot6d")[:, UPPER_BODIES], punch.channel("joint_rot6d")[:, UPPER_BODIES], atol=1e-6
@@ -56,7 +65,7 @@ def test_rotated_clip_is_the_rotation_of_the_original(deepmimic_dataset):
     expected = quat_rotate(yaw, run.channel("global_pos") - pivot) + pivot
     assert torch.allclose(turned.channel("global_pos"), expected, atol=1e-5)
     assert torch.allclose(turned.channel("local_pos"), run.channel("local_pos"), atol=1e-5)
-    speed = lambda m: m.channel("root_lin_vel")[:, :2].norm(dim=-1)  # noqa: E731
+    speed = lambda m: m.channel("root_lin_vel")[:, :2].norm(dim=-1)
     assert torch.allclose(speed(turned), speed(run), atol=1e-4)
 
 

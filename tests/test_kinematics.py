@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet as p
-import pytorch_kinematics as pk
 import pytest
+import pytorch_kinematics as pk
 import torch
 import yourdfpy
 

@@ -7,7 +7,7 @@ import torch
 
 from mhc.humanoid import spec
 from mhc.layout import LAYOUT
-from mhc.masks import MaskSampler, PRESETS, hide_named_bodies, preset_mask
+from mhc.masks import PRESETS, MaskSampler, hide_named_bodies, preset_mask
 
 
 def _selected_channels(mask: torch.Tensor) -> set[str]:

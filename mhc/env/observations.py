@@ -60,7 +60,7 @@ class HeadingFrame:
 def pose_features(frames: torch.Tensor) -> torch.Tensor:
     """Current-pose observation (N, POSE_SIZE) from simulated frames (N, F)."""
     frame = HeadingFrame(frames)
-    v = lambda name: LAYOUT.view(frames, name)  # noqa: E731
+    v = lambda name: LAYOUT.view(frames, name)
     n = frames.shape[0]
     return torch.cat((
         v("root_pos")[:, 2:3],
@@ -79,8 +79,8 @@ def lookahead_features(current: torch.Tensor, window: torch.Tensor, mask: torch.
     frame = HeadingFrame(current)
     values = torch.where(mask, window, torch.zeros((), dtype=window.dtype))
     out = values.clone()
-    put = lambda name, x: LAYOUT.view(out, name).copy_(x)  # noqa: E731
-    v = lambda name: LAYOUT.view(values, name)  # noqa: E731
+    put = lambda name, x: LAYOUT.view(out, name).copy_(x)
+    v = lambda name: LAYOUT.view(values, name)
     put("root_pos", frame.points(v("root_pos")))
     put("root_rot6d", frame.rot6d(v("root_rot6d")))
     put("root_lin_vel", frame.vectors(v("root_lin_vel")))

@@ -16,9 +16,9 @@ import torch
 from mhc.formats.base import MotionFormatError, require_finite
 from mhc.humanoid import spec
 from mhc.motion import Motion
+from mhc.rotations import quat_normalize
 from retarget import retarget_motion
 from retarget.skeleton import SourceMotion, SourceSkeleton
-from mhc.rotations import quat_normalize
 
 EXTRA_NODES = ("sword", "shield")
 SKELETON_TOLERANCE_M = 1e-3

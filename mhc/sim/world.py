@@ -230,7 +230,7 @@ def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def state_from_frames(frames) -> SimState:
     """The simulator state (N, ...) held by frames (N, F) in the layout (root, DoF and their velocities)."""
-    view = lambda name: LAYOUT.view(frames, name).double().numpy()  # noqa: E731
+    view = lambda name: LAYOUT.view(frames, name).double().numpy()
     joint_quat = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos").double()).numpy()
     return SimState(
         view("root_pos"), view("root_quat"), view("root_lin_vel"), view("root_ang_vel"), joint_quat, view("dof_vel")
@@ -239,7 +239,7 @@ def state_from_frames(frames) -> SimState:
 
 def frames_from_state(state: SimState):
     """Frames (N, F) in the layout from a simulator state, every derived channel by batched FK in torch."""
-    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).float()  # noqa: E731
+    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).float()
     velocities = {
         "root_lin_vel": t(state.root_lin_vel),
         "root_ang_vel": t(state.root_ang_vel),

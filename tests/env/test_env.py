@@ -133,7 +133,7 @@ def test_a_getup_clip_lying_start_does_not_terminate(deepmimic_dataset):
         env.reset()
         hold = env.actions.from_dof(LAYOUT.view(getup.frames[:1], "dof_pos"))
         for _ in range(5):
-            _, _, done, info = env.step(hold)
+            _, _, _, info = env.step(hold)
             assert not info["fall"].any()
 
 
