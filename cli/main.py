@@ -28,9 +28,9 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from cli import augment, directive, info, prepare_data, show
+from cli import augment, directive, fallen_bank, info, prepare_data, show
 
-STAGES = (prepare_data, augment, directive, show, info)
+STAGES = (prepare_data, augment, fallen_bank, directive, show, info)
 
 
 def build_parser() -> argparse.ArgumentParser:
