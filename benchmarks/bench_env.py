@@ -29,16 +29,10 @@ def bare_loop(n: int, seconds: float) -> float:
     state.root_pos[:, 2] = 0.9
     for i in range(n):
         world.reset(i, state, i)
-    targets = [world._targets(q) for q in state.joint_quat]
+    targets = [world.pd_targets(q) for q in state.joint_quat]
     steps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        for _ in range(world.config.substeps):
-            for h, tgt in zip(world.humanoids, targets, strict=True):
-                p.setJointMotorControlMultiDofArray(
-                    h.id, world.joints, p.STABLE_PD_CONTROL, targetPositions=tgt, targetVelocities=world.zero_velocity,
-                    positionGains=world.kp, velocityGains=world.kd, forces=world.max_force, physicsClientId=world.client,
-                )  # fmt: skip
-            p.stepSimulation(physicsClientId=world.client)
+        world.step_pd_targets(targets)
         for h in world.humanoids:
             p.getBasePositionAndOrientation(h.id, physicsClientId=world.client)
             p.getBaseVelocity(h.id, physicsClientId=world.client)

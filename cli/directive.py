@@ -11,16 +11,8 @@ examples:
 
 from __future__ import annotations
 
-from cli.common import (
-    EXIT_OK,
-    add_clip_arguments,
-    add_json_flag,
-    add_stage_parser,
-    fail,
-    output_paths,
-    print_json,
-    select_motions,
-)
+from cli.common import (EXIT_OK, add_clip_arguments, add_json_flag, add_stage_parser, fail, output_paths, print_json,
+                        select_motions)  # fmt: skip
 from mhc.dataset import load_dataset
 from mhc.directive import Directive, save_directive
 from mhc.masks import hide_named_bodies, preset_mask

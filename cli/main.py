@@ -28,7 +28,7 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from cli import augment, directive, fallen_bank, info, prepare_data, show
+from cli import augment, directive, fallen_bank, info, prepare_data, show  # noqa: E402
 
 STAGES = (prepare_data, augment, fallen_bank, directive, show, info)
 

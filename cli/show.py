@@ -9,17 +9,8 @@ examples:
 
 from __future__ import annotations
 
-from cli.common import (
-    EXIT_OK,
-    add_clip_arguments,
-    add_json_flag,
-    add_stage_parser,
-    fail,
-    output_paths,
-    print_json,
-    progress,  # fmt: skip
-    select_motions,
-)
+from cli.common import (EXIT_OK, add_clip_arguments, add_json_flag, add_stage_parser, fail, output_paths, print_json,
+                        progress, select_motions)  # fmt: skip
 from mhc.dataset import load_dataset
 from mhc.render import VideoError, render_motion, save_frame_png
 

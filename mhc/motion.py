@@ -138,9 +138,14 @@ class Motion:
 
 def lowest_height(motion: Motion) -> torch.Tensor:
     """Height (T,) of the lowest collision-geometry point in every frame."""
-    body_pos, body_quat = forward_kinematics(
-        motion.channel("root_pos"), motion.channel("root_quat"), motion.joint_quat()
-    )
+    return lowest_frame_height(motion.frames)
+
+
+def lowest_frame_height(frames: torch.Tensor) -> torch.Tensor:
+    """Height (N,) of the lowest collision-geometry point of each frame (N, F) in the layout."""
+    joint_quat = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos"))
+    root_pos, root_quat = LAYOUT.view(frames, "root_pos"), LAYOUT.view(frames, "root_quat")
+    body_pos, body_quat = forward_kinematics(root_pos, root_quat, joint_quat)
     return lowest_geometry_height(body_pos, body_quat)
 
 

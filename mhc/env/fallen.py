@@ -3,8 +3,9 @@
 Each drop: a random frame of a random clip, turned by a random yaw, lifted DROP_HEIGHT, given a random root
 velocity (RANDOM_LIN_VEL m/s, RANDOM_ANG_VEL rad/s per axis) and no torques, then left for `settle_seconds`.
 Kept: states at rest (root speed < REST_LIN, no body moved more than REST_MOVE over the last REST_WINDOW
-control steps; limp light links jitter at ~1.4 rad/s on contact, so DoF speeds are no rest test), lying (root below LYING_ROOT) and not in the
-ground (lowest geometry above -PENETRATION). The episode sampler reads the bank for its fallen starts.
+control steps; limp light links jitter at ~1.4 rad/s on contact, so DoF speeds are no rest test), lying (root
+below LYING_ROOT) and not in the ground (lowest geometry above -PENETRATION). The episode sampler reads the bank
+for its fallen starts.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ import torch
 from mhc.augment import yaw_frames
 from mhc.dataset import Dataset
 from mhc.env.termination import LYING_ROOT
-from mhc.kinematics import dof_to_joint_quat, forward_kinematics, lowest_geometry_height
 from mhc.layout import LAYOUT
+from mhc.motion import lowest_frame_height
 from mhc.sim.pool import PhysicsPool
 from mhc.sim.world import PhysicsConfig, frames_from_state, state_from_frames
 
@@ -49,15 +50,10 @@ def _drops(dataset: Dataset, n: int, rng: np.random.Generator) -> torch.Tensor:
 def resting_mask(frames: torch.Tensor, earlier: torch.Tensor) -> torch.Tensor:
     """(K,) bool: which states are at rest (against the same envs' frames REST_WINDOW steps earlier), lying and
     not in the ground."""
-    body_pos, body_quat = forward_kinematics(
-        LAYOUT.view(frames, "root_pos"),
-        LAYOUT.view(frames, "root_quat"),
-        dof_to_joint_quat(LAYOUT.view(frames, "dof_pos")),
-    )
     moved = (LAYOUT.view(frames, "global_pos") - LAYOUT.view(earlier, "global_pos")).norm(dim=-1).amax(-1)
     still = (LAYOUT.view(frames, "root_lin_vel").norm(dim=-1) < REST_LIN) & (moved < REST_MOVE)
     lying = LAYOUT.view(frames, "root_pos")[:, 2] < LYING_ROOT
-    above = lowest_geometry_height(body_pos, body_quat) > -PENETRATION
+    above = lowest_frame_height(frames) > -PENETRATION
     return still & lying & above & torch.isfinite(frames).all(-1)
 
 
@@ -65,14 +61,14 @@ def build_fallen_bank(dataset: Dataset, count: int, seed: int = 0, settle_second
                       config: PhysicsConfig = PhysicsConfig(), progress=None) -> tuple[torch.Tensor, int]:  # fmt: skip
     """(count, F) resting fallen states, and how many drops it took. Raises when under 1 in 20 drops rests."""
     rng = np.random.default_rng(seed)
-    kept, drops = [], 0
+    kept, found, drops = [], 0, 0
+    steps = int(settle_seconds * config.control_hz)
     with PhysicsPool(batch, 1, config) as pool:
-        while sum(len(k) for k in kept) < count:
+        while found < count:
             if drops > 20 * count:
-                raise ValueError(f"only {sum(len(k) for k in kept)} of {drops} drops came to rest; check the physics")
+                raise ValueError(f"only {found} of {drops} drops came to rest; check the physics")
             start = _drops(dataset, batch, rng)
             pool.reset(np.arange(batch), state_from_frames(start))
-            steps = int(settle_seconds * config.control_hz)
             for k in range(steps):
                 pool.step(None)
                 if k == steps - 1 - REST_WINDOW:
@@ -80,6 +76,7 @@ def build_fallen_bank(dataset: Dataset, count: int, seed: int = 0, settle_second
             frames = frames_from_state(pool.state)
             good = frames[resting_mask(frames, earlier)]
             kept.append(good)
+            found += len(good)
             drops += batch
             if progress is not None:
                 progress.update(len(good))

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
 from mhc.env.actions import ActionMap, TorqueEstimate
@@ -71,7 +70,7 @@ class HumanoidVecEnv:
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
-        k, length = len(env_ids), episodes.directive.shape[1]
+        length = episodes.directive.shape[1]
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
         mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None].expand(-1, length, -1)
@@ -84,7 +83,6 @@ class HumanoidVecEnv:
         self.fallen_start[env_ids] = episodes.fallen
         self.pool.reset(env_ids.numpy(), state_from_frames(episodes.init))
         self.frames[env_ids] = episodes.init.float()
-        del k
 
     # -- stepping -------------------------------------------------------------------------------------------
 
@@ -100,8 +98,7 @@ class HumanoidVecEnv:
         state = self.pool.state
         self.frames = frames_from_state(state)
         self.t += 1
-        rows = torch.arange(self.num_envs)
-        target, mask = self.directive[rows, self.t], self.mask[rows, self.t]
+        target, mask = self.current_targets()
         invalid = detect_blowup(self.frames)
         if invalid.any():  # keep NaN out of every kernel below; these rows are reset and dropped
             self.frames[invalid] = target[invalid]
@@ -154,8 +151,3 @@ class HumanoidVecEnv:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def sim_state_arrays(env: HumanoidVecEnv) -> dict[str, np.ndarray]:
-    """A copy of the physics state of every env (for tests and debugging)."""
-    return {k: v.copy() for k, v in vars(env.pool.state).items()}

@@ -143,7 +143,10 @@ class BulletWorld:
         """Advance one control step toward targets (N, J, 4) local quaternions; None = no torques (limp).
 
         PyBullet reports zero applied torque under stable PD, so the env estimates torques from the PD law."""
-        targets = None if joint_targets is None else [self._targets(q) for q in joint_targets]
+        self.step_pd_targets(None if joint_targets is None else [self.pd_targets(q) for q in joint_targets])
+
+    def step_pd_targets(self, targets: list | None) -> None:
+        """One control step toward per-humanoid PyBullet targets from `pd_targets`; None = no torques."""
         for _ in range(self.config.substeps):
             if targets is not None:
                 for h, tgt in zip(self.humanoids, targets, strict=True):
@@ -154,7 +157,8 @@ class BulletWorld:
                     )  # fmt: skip
             p.stepSimulation(physicsClientId=self.client)
 
-    def _targets(self, joint_quat: np.ndarray) -> list[list[float]]:
+    def pd_targets(self, joint_quat: np.ndarray) -> list[list[float]]:
+        """One humanoid's PyBullet targets from local rotations (J, 4): quaternions, and angles for hinges."""
         out = []
         for b in self.bodies:
             q = joint_quat[b]
