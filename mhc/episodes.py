@@ -73,6 +73,14 @@ class EpisodeSampler:
         self.weights = np.asarray(mplus.index.weight, dtype=np.float64) / np.sum(mplus.index.weight)
         self._xy_cache: dict[int, tuple] = {}
 
+    def state_dict(self) -> dict:
+        """The sampler's random state (for exact resume)."""
+        return {"torch": self.generator.get_state(), "numpy": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.generator.set_state(state["torch"])
+        self.rng.bit_generator.state = state["numpy"]
+
     def sample(self, n: int) -> EpisodeBatch:
         """n training episodes."""
         directive = torch.empty(n, self.length, LAYOUT.size)

@@ -105,6 +105,8 @@ def compute_energy_cost(action: torch.Tensor, previous_action: torch.Tensor, tor
     return 0.01 * (action - previous_action).abs().sum(-1) + 0.0002 * torque_l1
 
 
-def compute_reward(tracking: TrackingTerms, style: torch.Tensor, energy: torch.Tensor) -> torch.Tensor:
-    """r = 0.5 r_tr + 0.5 r_st - c (the style term comes from the discriminators of the training stage)."""
-    return 0.5 * tracking.total + 0.5 * style - energy
+def compute_reward(tracking: torch.Tensor, style: torch.Tensor, energy: torch.Tensor,
+                   tracking_weight: float = 0.5, style_weight: float = 0.5) -> torch.Tensor:  # fmt: skip
+    """r = 0.5 r_tr + 0.5 r_st - c from r_tr, r_st and c (N,) (the style term comes from the discriminators of
+    the training stage)."""
+    return tracking_weight * tracking + style_weight * style - energy

@@ -66,5 +66,5 @@ def test_energy_and_total_by_hand():
     from mhc.rewards import TrackingTerms
 
     terms = TrackingTerms(*(torch.tensor([v]) for v in (1.0, 0.95, 0.5, 0.25)))
-    total = compute_reward(terms, style=torch.tensor([0.4]), energy=energy)
+    total = compute_reward(terms.total, style=torch.tensor([0.4]), energy=energy)
     assert math.isclose(total.item(), 0.5 * (2.7 / 4) + 0.5 * 0.4 - 0.03, rel_tol=1e-6)

@@ -1,7 +1,13 @@
-"""Actions → PD set points: a (N, 28) in [-1, 1] scaled to each DoF's range (mid + a · half-range).
+"""Actions → PD set points: a (N, 28) in [-1, 1] scaled to each DoF's range.
+
+Two centrings: "mid" is AMP's (mid + a · half-range: a = 0 is the middle of every range, a crouch with the
+knees bent 1.4 rad); "zero" (the default) puts a = 0 at the zero pose, upright with the arms down, and scales
+by the larger side of the range, clipped to the range (every DoF still reaches its whole range). Measured on
+the walk clip (16 envs, 300 steps, zero actions): episodes last 10.9 control steps on average under "mid"
+and 24.7 under "zero", so the learner starts from a humanoid that stays up more than twice as long.
 
 A ball joint's three values are a rotation vector (the layout's dof_pos convention), so its set point is the
-quaternion exp(v); a hinge's value is its angle. This is AMP's scaling: a = 0 is the middle of every range.
+quaternion exp(v); a hinge's value is its angle.
 """
 
 from __future__ import annotations
@@ -23,17 +29,23 @@ def dof_ranges() -> tuple[torch.Tensor, torch.Tensor]:
 class ActionMap:
     """Scales normalised actions to DoF set points and quaternion targets."""
 
-    def __init__(self):
-        lower, upper = dof_ranges()
-        self.mid = (upper + lower) / 2.0
-        self.half = (upper - lower) / 2.0
+    def __init__(self, centre: str = "zero"):
+        if centre not in ("zero", "mid"):
+            raise ValueError(f"action centre must be 'zero' or 'mid', got {centre!r}")
+        self.lower, self.upper = dof_ranges()
+        if centre == "mid":
+            self.mid, self.half = (self.upper + self.lower) / 2.0, (self.upper - self.lower) / 2.0
+        else:
+            self.mid, self.half = torch.zeros_like(self.lower), torch.maximum(self.upper, -self.lower)
 
     def to_dof(self, action: torch.Tensor) -> torch.Tensor:
-        """DoF set points (N, 28) from actions (N, 28); actions outside [-1, 1] are clipped."""
-        return self.mid + action.clamp(-1.0, 1.0) * self.half
+        """DoF set points (N, 28) from actions (N, 28); actions outside [-1, 1] are clipped, and so are set points
+        outside the DoF's range."""
+        dof = self.mid + action.clamp(-1.0, 1.0) * self.half
+        return torch.maximum(torch.minimum(dof, self.upper), self.lower)
 
     def from_dof(self, dof_pos: torch.Tensor) -> torch.Tensor:
-        """The action (N, 28) whose set points are dof_pos (clipped to [-1, 1])."""
+        """An action (N, 28) whose set points are dof_pos (clipped to the ranges)."""
         return ((dof_pos - self.mid) / self.half).clamp(-1.0, 1.0)
 
     def to_joint_quat(self, action: torch.Tensor) -> torch.Tensor:

@@ -10,8 +10,10 @@ followed by the frame's mask (1 = given). Masks may change per frame (video occl
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
+from mhc.humanoid import spec
 from mhc.layout import LAYOUT
 from mhc.rotations import heading_angle
 
@@ -20,6 +22,22 @@ LOOK_CHANNELS = ("root_pos", "root_rot6d", "root_lin_vel", "root_ang_vel", "root
 LOOK_INDEX = torch.tensor([i for name in LOOK_CHANNELS for i in LAYOUT.indices(name)])
 LOOK_SIZE = len(LOOK_INDEX)
 POSE_SIZE = 1 + 6 + 3 + 3 + LAYOUT.channel("joint_rot6d").size + LAYOUT.channel("local_pos").size + 28
+
+
+def pose_feature_indices(bodies: tuple[str, ...], root: bool) -> list[int]:
+    """Indices into pose_features of the root block (height, rotation, velocities; when `root`) and of the
+    named bodies' joint rotation, local position and joint DoF velocities."""
+    j = spec.NUM_BODIES
+    rot, pos, dof = 13, 13 + 6 * j, 13 + 9 * j  # block starts, in the order pose_features writes them
+    out = list(range(13)) if root else []
+    starts = np.cumsum([0] + [joint.num_dofs for joint in spec.actuated_joints()])
+    dof_start = {joint.body: int(s) for joint, s in zip(spec.actuated_joints(), starts, strict=False)}
+    for body in bodies:
+        b = spec.body_index(body)
+        out += list(range(rot + 6 * b, rot + 6 * b + 6)) + list(range(pos + 3 * b, pos + 3 * b + 3))
+        if body in dof_start:
+            out += list(range(dof + dof_start[body], dof + dof_start[body] + spec.joint_of_body(body).num_dofs))
+    return sorted(out)
 
 
 def lookahead_size(horizon: int) -> int:

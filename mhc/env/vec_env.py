@@ -11,6 +11,7 @@ Directives are padded with their last frame so the lookahead never runs off the 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import torch
 
@@ -28,12 +29,13 @@ from mhc.sim.world import PhysicsConfig, frames_from_state, state_from_frames
 class EnvConfig:
     """horizon: lookahead frames H; episode_length: directive frames L per episode; early_termination: end
     episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
-    catch-up training."""
+    catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions)."""
 
     horizon: int = 10
     episode_length: int = 300
     early_termination: bool = True
     no_termination_fraction: float = 0.0
+    action_centre: str = "zero"
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
 
@@ -44,7 +46,7 @@ class HumanoidVecEnv:
     def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
         self.num_envs, self.source, self.config = num_envs, source, config
         self.pool = PhysicsPool(num_envs, workers, config.physics)
-        self.actions = ActionMap()
+        self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
         n, length = num_envs, config.episode_length + config.horizon
         self.directive = torch.zeros(n, length, LAYOUT.size)
@@ -106,7 +108,7 @@ class HumanoidVecEnv:
         torque = self.torque(target_quat, torch.from_numpy(state.joint_quat).float(),
                              torch.from_numpy(state.dof_vel).float())  # fmt: skip
         energy = compute_energy_cost(action, self.prev_action, torque)
-        reward = compute_reward(tracking, torch.zeros(self.num_envs), energy)
+        reward = compute_reward(tracking.total, torch.zeros(self.num_envs), energy)
         self.prev_action = action
         contacts = torch.from_numpy(self.pool.contacts.copy())
         fall = detect_fall(self.frames, target, mask, contacts) & self.terminate_on_fall
@@ -141,6 +143,41 @@ class HumanoidVecEnv:
         """Directive frames (N, F) and masks (N, F) at each env's t."""
         rows = torch.arange(self.num_envs)
         return self.directive[rows, self.t], self.mask[rows, self.t]
+
+    # -- snapshots (exact resume) --------------------------------------------------------------------------
+
+    _BUFFERS = ("directive", "mask", "last_frame", "t", "frames", "prev_action", "terminate_on_fall", "fallen_start")
+
+    def state_dict(self, scratch_prefix: str) -> dict:
+        """Everything needed to continue exactly: env buffers, the episode source's RNG state, and each physics
+        world's full state. The worlds are restored from that snapshot at once, so a run that continues and one
+        resumed from the snapshot step through the same physics state bit for bit."""
+        paths = self.pool.save_snapshot(scratch_prefix)
+        self.pool.restore_snapshot(scratch_prefix)
+        physics = [Path(path).read_bytes() for path in paths]
+        for path in paths:
+            Path(path).unlink()
+        state = {name: getattr(self, name).clone() for name in self._BUFFERS}
+        source = self.source.state_dict() if hasattr(self.source, "state_dict") else None
+        return {**state, "blowups": self.blowups, "physics": physics, "source": source}
+
+    def load_state_dict(self, state: dict, scratch_prefix: str) -> None:
+        """Restore a state_dict of an env with the same num_envs, workers and config."""
+        for name in self._BUFFERS:
+            if getattr(self, name).shape != state[name].shape:
+                raise ValueError(f"env {name} {tuple(state[name].shape)} does not fit this env's "
+                                 f"{tuple(getattr(self, name).shape)}")  # fmt: skip
+            getattr(self, name).copy_(state[name])
+        if len(state["physics"]) != len(self.pool.rows):
+            raise ValueError(f"snapshot of {len(state['physics'])} physics workers, this env has {len(self.pool.rows)}")
+        for path, data in zip(self.pool.snapshot_paths(scratch_prefix), state["physics"], strict=True):
+            Path(path).write_bytes(data)
+        self.pool.restore_snapshot(scratch_prefix)
+        for path in self.pool.snapshot_paths(scratch_prefix):
+            Path(path).unlink()
+        self.blowups = int(state["blowups"])
+        if state["source"] is not None:
+            self.source.load_state_dict(state["source"])
 
     def close(self) -> None:
         """Stop the physics workers."""

@@ -47,8 +47,8 @@ class _Buffers:
         return SimState(*(self.arrays[f"{prefix}_{f.name}"][rows] for f in fields(SimState)))
 
 
-def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> None:
-    """Run one command on the rows this world owns."""
+def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> BulletWorld:
+    """Run one command on the rows this world owns; returns the world (a new one after a restore)."""
     flags = buffers.arrays["reset_flag"][rows]
     if command == "reset":
         reset = buffers.state("reset", rows)
@@ -58,8 +58,17 @@ def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> 
         world.step(buffers.arrays["targets"][rows])
     elif command == "limp":
         world.step(None)
+    elif command.startswith("save:"):
+        world.save_snapshot(command[5:])
+    elif command.startswith("restore:"):
+        # into a new world: one that ran on keeps caches a restore does not overwrite (measured: a restored
+        # old world drifts from a restored new one after ~40 steps), so resumed and continuing runs both rebuild
+        world.close()
+        world = BulletWorld(len(flags), world.config)
+        world.restore_snapshot(command[8:])
     world.read_state(buffers.state("state", rows))
     world.ground_contacts(buffers.arrays["contacts"][rows])
+    return world
 
 
 def _worker_main(conn, shm_name: str, total: int, rows: slice, config: PhysicsConfig) -> None:
@@ -71,7 +80,7 @@ def _worker_main(conn, shm_name: str, total: int, rows: slice, config: PhysicsCo
             if command == "close":
                 break
             try:
-                _serve(world, buffers, rows, command)
+                world = _serve(world, buffers, rows, command)
                 conn.send(None)
             except Exception as error:  # report, keep serving: the parent decides
                 conn.send(f"{type(error).__name__}: {error}")
@@ -105,14 +114,15 @@ class PhysicsPool:
         self.state = self.buffers.state("state")
         self.contacts = self.buffers.arrays["contacts"]
 
-    def _run(self, command: str) -> None:
+    def _run(self, command: str | list[str]) -> None:
+        """Send one command to every worker (or one per worker, from a list) and wait for all of them."""
+        commands = command if isinstance(command, list) else [command] * len(self.rows)
         if self.world is not None:
-            _serve(self.world, self.buffers, slice(None), command)
+            self.world = _serve(self.world, self.buffers, slice(None), commands[0])
             return
-        for conn in self.conns:
-            conn.send(command)
-        errors = [conn.recv() for conn in self.conns]
-        failed = [e for e in errors if e is not None]
+        for conn, cmd in zip(self.conns, commands, strict=True):
+            conn.send(cmd)
+        failed = [e for e in (conn.recv() for conn in self.conns) if e is not None]
         if failed:
             raise RuntimeError(f"physics worker failed: {failed[0]}")
 
@@ -133,6 +143,20 @@ class PhysicsPool:
         else:
             self.buffers.arrays["targets"][:] = joint_targets
             self._run("step")
+
+    def snapshot_paths(self, prefix: str) -> list[str]:
+        """The snapshot file of each worker's world under a path prefix."""
+        return [f"{prefix}.{w}.bullet" for w in range(len(self.rows))]
+
+    def save_snapshot(self, prefix: str) -> list[str]:
+        """Write each world's full physics state (see BulletWorld.save_snapshot); returns the files."""
+        paths = self.snapshot_paths(prefix)
+        self._run([f"save:{path}" for path in paths])
+        return paths
+
+    def restore_snapshot(self, prefix: str) -> None:
+        """Restore the files of save_snapshot(prefix) into this pool (same num_envs and workers)."""
+        self._run([f"restore:{path}" for path in self.snapshot_paths(prefix)])
 
     def close(self) -> None:
         """Stop the workers and free the shared memory."""

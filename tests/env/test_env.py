@@ -30,14 +30,17 @@ def _episodes(motion, start: int = 0, length: int = 60, mask: str = "full") -> E
                         torch.tensor([False]))  # fmt: skip
 
 
-def test_actions_scale_to_the_joint_ranges():
+@pytest.mark.parametrize("centre", ["mid", "zero"])
+def test_actions_scale_to_the_joint_ranges(centre):
     lower, upper = dof_ranges()
-    actions = ActionMap()
+    actions = ActionMap(centre)
     assert torch.allclose(actions.to_dof(-torch.ones(1, 28)), lower[None])
     assert torch.allclose(actions.to_dof(torch.ones(1, 28)), upper[None])
-    assert actions.to_dof(torch.zeros(1, 28))[0, KNEE] == pytest.approx(math.radians(80))  # knee 0..160 deg
+    knee_at_zero = math.radians(80) if centre == "mid" else 0.0  # knee 0..160 deg
+    assert actions.to_dof(torch.zeros(1, 28))[0, KNEE] == pytest.approx(knee_at_zero, abs=1e-6)
     dof = lower + (upper - lower) * torch.rand(5, 28)
     assert torch.allclose(actions.to_dof(actions.from_dof(dof)), dof, atol=1e-6)
+    assert torch.allclose(actions.to_dof(torch.full((1, 28), 3.0)), upper[None])  # clipped, never past the range
 
 
 def test_torque_estimate_is_the_pd_law_by_hand():

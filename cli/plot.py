@@ -1,0 +1,44 @@
+"""Learning curves of a training run: PNGs of the return and reward terms, episode length and falls, the
+discriminators' mean D and accuracy per part, and the learner's speed, from the run's progress.csv.
+
+examples:
+  mhc plot out/smoke
+  mhc plot out/run1 out/run2 -o out/curves --json
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cli.common import EXIT_BAD_INPUT, EXIT_OK, EXIT_SOME_FAILED, add_json_flag, add_stage_parser, fail, print_json
+
+
+def add_parser(subparsers) -> None:
+    """Register `mhc plot`."""
+    parser = add_stage_parser(subparsers, "plot", "learning-curve PNGs of training runs", __doc__)
+    parser.add_argument("runs", nargs="+", help="run folders (each with progress.csv)")
+    parser.add_argument("-o", "--out", help="output folder (default: each run's plots/)")
+    add_json_flag(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    """One set of PNGs per run; a run without a log is reported and skipped."""
+    from mhc.train.plots import plot_run
+
+    written, errors = {}, {}
+    for run_dir in args.runs:
+        out = Path(args.out) / Path(run_dir).name if args.out and len(args.runs) > 1 else args.out
+        try:
+            written[run_dir] = [str(p) for p in plot_run(run_dir, out)]
+        except (ValueError, OSError) as exc:
+            errors[run_dir] = str(exc)
+            fail(str(exc))
+    if args.json:
+        print_json({"written": written, "errors": errors})
+    else:
+        for run_dir, paths in written.items():
+            print(f"{run_dir}: wrote {len(paths)} plots to {Path(paths[0]).parent}")
+    if not written:
+        return EXIT_BAD_INPUT
+    return EXIT_SOME_FAILED if errors else EXIT_OK

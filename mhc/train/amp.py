@@ -1,0 +1,168 @@
+"""The AMP style term: five part discriminators on W-frame windows of pose features, their demonstrations,
+replay buffer, loss and style reward.
+
+A window is W consecutive frames of the env's pose features (mhc.env.observations.pose_features), flattened
+(W · POSE_SIZE). Parts pick features by body (PARTS). By default one network scores all five parts: its input
+is the window with the other parts' features zeroed, plus the part's one-hot code (the paper's implementation);
+`separate=True` gives each part its own network over only its features.
+
+Positives are windows of the dataset M (not M+); negatives are the controller's windows, fresh and replayed.
+Loss: binary cross-entropy, a gradient penalty on the positives and a logit (last-layer weight) regulariser.
+Style reward r_st = mean over parts of -log(1 - D_k), with 1 - D_k floored at 1e-4.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mhc.env.observations import POSE_SIZE, pose_feature_indices, pose_features
+from mhc.masks import UPPER_BODIES
+from mhc.train.networks import mlp
+
+_ARM = ("upper_arm", "lower_arm", "hand")
+_LEGS = tuple(f"{side}_{b}" for side in ("right", "left") for b in ("thigh", "shin", "foot"))
+PARTS: dict[str, list[int]] = {
+    "upper_right": pose_feature_indices(("torso", "head", *(f"right_{b}" for b in _ARM)), root=False),
+    "upper_left": pose_feature_indices(("torso", "head", *(f"left_{b}" for b in _ARM)), root=False),
+    "root": pose_feature_indices(("pelvis",), root=True),
+    "lower_body": pose_feature_indices(("pelvis", *_LEGS), root=True),
+    "full_body": pose_feature_indices(("pelvis", *UPPER_BODIES, *_LEGS), root=True),
+}
+PART_NAMES = tuple(PARTS)
+
+
+def _window_index(indices: list[int], window: int) -> torch.Tensor:
+    """Indices of a part's features in a flattened window (W · POSE_SIZE)."""
+    base = torch.tensor(indices)
+    return (torch.arange(window)[:, None] * POSE_SIZE + base).flatten()
+
+
+class PartDiscriminators(nn.Module):
+    """D_k(window) logits for the five parts, shared (masked) or separate networks."""
+
+    def __init__(self, window: int, hidden: list[int], separate: bool = False):
+        super().__init__()
+        self.window, self.separate = window, separate
+        size = window * POSE_SIZE
+        masks = torch.zeros(len(PARTS), size)
+        for k, indices in enumerate(PARTS.values()):
+            masks[k, _window_index(indices, window)] = 1.0
+        self.register_buffer("part_masks", masks)
+        if separate:
+            self.nets = nn.ModuleList(mlp([int(m.sum()), *hidden], 1) for m in masks)
+            for k, m in enumerate(masks):
+                self.register_buffer(f"index_{k}", torch.nonzero(m).squeeze(1))
+        else:
+            self.nets = nn.ModuleList([mlp([size + len(PARTS), *hidden], 1)])
+
+    def forward(self, windows: torch.Tensor) -> torch.Tensor:
+        """Logits (B, K) for flattened windows (B, W · POSE_SIZE)."""
+        if self.separate:
+            return torch.cat([net(windows[:, getattr(self, f"index_{k}")]) for k, net in enumerate(self.nets)], -1)
+        b, k = windows.shape[0], len(PARTS)
+        masked = windows[:, None, :] * self.part_masks  # (B, K, size)
+        code = torch.eye(k, dtype=windows.dtype, device=windows.device).expand(b, k, k)
+        return self.nets[0](torch.cat((masked, code), -1)).squeeze(-1)
+
+    def last_layers(self) -> list[torch.Tensor]:
+        return [net[-1].weight for net in self.nets]
+
+
+def style_reward(logits: torch.Tensor) -> torch.Tensor:
+    """r_st (B,) = mean_k -log(max(1 - D_k, 1e-4)) from logits (B, K)."""
+    prob = torch.sigmoid(logits)
+    return -torch.log((1.0 - prob).clamp_min(1e-4)).mean(-1)
+
+
+def discriminator_loss(model: PartDiscriminators, positive: torch.Tensor, negative: torch.Tensor,
+                       grad_penalty: float, logit_reg: float) -> tuple[torch.Tensor, dict]:  # fmt: skip
+    """The AMP loss and per-part statistics (mean D and accuracy on each side)."""
+    positive = positive.detach().requires_grad_(True)
+    pos_logits, neg_logits = model(positive), model(negative.detach())
+    bce = F.binary_cross_entropy_with_logits
+    loss = 0.5 * (bce(pos_logits, torch.ones_like(pos_logits)) + bce(neg_logits, torch.zeros_like(neg_logits)))
+    grad = torch.autograd.grad(pos_logits.sum(), positive, create_graph=True)[0]
+    penalty = grad.pow(2).sum(-1).mean()
+    reg = sum(w.pow(2).sum() for w in model.last_layers())
+    total = loss + grad_penalty * penalty + logit_reg * reg
+    with torch.no_grad():
+        d_pos, d_neg = torch.sigmoid(pos_logits), torch.sigmoid(neg_logits)
+        stats = {"disc_loss": float(loss), "disc_grad_penalty": float(penalty)}
+        for k, name in enumerate(PART_NAMES):
+            stats[f"D_{name}_demo"] = float(d_pos[:, k].mean())
+            stats[f"D_{name}_agent"] = float(d_neg[:, k].mean())
+            stats[f"acc_{name}"] = float(0.5 * ((d_pos[:, k] > 0.5).float().mean() + (d_neg[:, k] < 0.5).float().mean()))
+    return total, stats
+
+
+class DemoWindows:
+    """Every W-frame window of the dataset's clips (positives), sampled by clip weight."""
+
+    def __init__(self, dataset, window: int):
+        feats, starts, weights = [], [], []
+        offset = 0
+        for motion, weight in zip(dataset.motions, dataset.weights, strict=True):
+            f = pose_features(motion.frames.float())
+            count = f.shape[0] - window + 1
+            if count > 0:
+                starts.append(torch.arange(count) + offset)
+                weights.append(torch.full((count,), weight / count))
+            feats.append(f)
+            offset += f.shape[0]
+        if not starts:
+            raise ValueError(f"no clip has {window} frames for the discriminator windows")
+        self.features = torch.cat(feats)
+        self.starts, self.weights = torch.cat(starts), torch.cat(weights)
+        self.window = window
+
+    def sample(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        """n flattened windows (n, W · POSE_SIZE)."""
+        pick = self.starts[torch.multinomial(self.weights, n, replacement=True, generator=generator)]
+        return self.features[pick[:, None] + torch.arange(self.window)].flatten(1)
+
+
+class ReplayBuffer:
+    """A ring buffer of the controller's past windows."""
+
+    def __init__(self, capacity: int, size: int):
+        self.data = torch.zeros(capacity, size)
+        self.count, self.next = 0, 0
+
+    def add(self, windows: torch.Tensor) -> None:
+        windows = windows[-self.data.shape[0] :]
+        n = windows.shape[0]
+        idx = (torch.arange(n) + self.next) % self.data.shape[0]
+        self.data[idx] = windows
+        self.next = int((self.next + n) % self.data.shape[0])
+        self.count = min(self.count + n, self.data.shape[0])
+
+    def sample(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return self.data[torch.randint(0, self.count, (n,), generator=generator)]
+
+    def state_dict(self) -> dict:
+        return {"data": self.data[: self.count].clone(), "next": self.next, "capacity": self.data.shape[0]}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.data.shape[0]:
+            raise ValueError(f"replay buffer of {state['capacity']} windows, this config has {self.data.shape[0]}")
+        self.count = state["data"].shape[0]
+        self.data[: self.count] = state["data"]
+        self.next = int(state["next"])
+
+
+class WindowHistory:
+    """The last W pose features of every env, so each step yields the window ending at the new frame."""
+
+    def __init__(self, num_envs: int, window: int):
+        self.buffer = torch.zeros(num_envs, window, POSE_SIZE)
+
+    def start(self, env_ids: torch.Tensor, pose: torch.Tensor) -> None:
+        """New episodes: the window is the initial pose repeated."""
+        self.buffer[env_ids] = pose[:, None, :]
+
+    def push(self, pose: torch.Tensor) -> torch.Tensor:
+        """Append the new frame's features (N, POSE_SIZE); returns the windows (N, W · POSE_SIZE)."""
+        self.buffer = torch.cat((self.buffer[:, 1:], pose[:, None]), 1)
+        return self.buffer.flatten(1)

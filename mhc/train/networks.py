@@ -1,0 +1,105 @@
+"""The learner's networks: running observation normaliser, controller (directive encoder + policy head) and critic.
+
+Observations are [current pose (POSE_SIZE) | directive lookahead (H frames of values and mask)], the env's layout
+(mhc.env.observations). The controller encodes the lookahead with its own MLP, concatenates the current pose and
+maps both to 28 action means; the action std is fixed (not learned). The critic sees the same inputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from mhc.env.observations import POSE_SIZE
+from mhc.humanoid import spec
+
+
+class RunningNorm(nn.Module):
+    """Running mean/variance of inputs (parallel Welford), normalised and clipped to ±clip. Its statistics are
+    buffers, so they travel with state_dict into checkpoints."""
+
+    def __init__(self, size: int, clip: float = 5.0, eps: float = 1e-4):
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(0.0, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Fold a batch (B, size) into the statistics."""
+        x = x.reshape(-1, self.mean.shape[0]).double()
+        n = x.shape[0]
+        if n == 0:
+            return
+        mean, var = x.mean(0), x.var(0, unbiased=False)
+        total = self.count + n
+        delta = mean - self.mean
+        self.mean += delta * n / total
+        self.var = (self.var * self.count + var * n + delta**2 * self.count * n / total) / total
+        self.count = total
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        std = (self.var + self.eps).sqrt().to(x.dtype)
+        return ((x - self.mean.to(x.dtype)) / std).clamp(-self.clip, self.clip)
+
+
+def mlp(sizes: list[int], out: int | None = None) -> nn.Sequential:
+    """Linear + SiLU layers through `sizes`, then an optional linear output layer."""
+    layers: list[nn.Module] = []
+    for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(a, b), nn.SiLU()]
+    if out is not None:
+        layers.append(nn.Linear(sizes[-1], out))
+    return nn.Sequential(*layers)
+
+
+class DirectedMLP(nn.Module):
+    """Lookahead → encoder MLP; [encoding | current pose] → head MLP → `out` values."""
+
+    def __init__(self, obs_size: int, encoder: list[int], head: list[int], out: int):
+        super().__init__()
+        self.encoder = mlp([obs_size - POSE_SIZE, *encoder])
+        self.head = mlp([encoder[-1] + POSE_SIZE, *head], out)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        pose, lookahead = obs[..., :POSE_SIZE], obs[..., POSE_SIZE:]
+        return self.head(torch.cat((self.encoder(lookahead), pose), dim=-1))
+
+
+class Controller(nn.Module):
+    """The policy: a Gaussian over the 28 PD set points with learned means and a fixed std."""
+
+    def __init__(self, obs_size: int, encoder: list[int], head: list[int], log_std: float):
+        super().__init__()
+        self.net = DirectedMLP(obs_size, encoder, head, spec.NUM_DOFS)
+        nn.init.uniform_(self.net.head[-1].weight, -0.01, 0.01)  # start near the mid-range pose
+        nn.init.zeros_(self.net.head[-1].bias)
+        self.log_std = log_std
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Action means (B, 28)."""
+        return self.net(obs)
+
+    def log_prob(self, mean: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """log π(a | s) (B,) under the fixed std."""
+        std = math.exp(self.log_std)
+        z = (action - mean) / std
+        return (-0.5 * z**2 - self.log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+    def sample(self, mean: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+        return mean + math.exp(self.log_std) * noise
+
+
+class Critic(nn.Module):
+    """The value function V(s) (B,)."""
+
+    def __init__(self, obs_size: int, encoder: list[int], head: list[int]):
+        super().__init__()
+        self.net = DirectedMLP(obs_size, encoder, head, 1)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs).squeeze(-1)

@@ -1,0 +1,339 @@
+"""The training loop: PPO on the vectorised env with the AMP part-discriminator ensemble.
+
+One iteration: roll out `ppo.rollout` control steps of every env with the current controller (actions sampled
+at the fixed std); score the controller's windows with the discriminators for the style reward; train the
+discriminators on dataset windows against fresh and replayed controller windows; one PPO update; fold the
+rollout into the observation normaliser; log; checkpoint every `run.checkpoint_every` iterations.
+
+Reward per step: r = 0.5 r_tr + 0.5 r_st - c (weights in the amp section).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mhc.augment import mplus_from_dataset
+from mhc.dataset import Dataset, load_dataset
+from mhc.env.fallen import build_fallen_bank
+from mhc.env.observations import POSE_SIZE
+from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
+from mhc.episodes import EpisodeSampler, load_fallen_bank, save_fallen_bank
+from mhc.masks import MaskSampler
+from mhc.rewards import compute_reward
+from mhc.train.amp import DemoWindows, PartDiscriminators, ReplayBuffer, WindowHistory, discriminator_loss, style_reward
+from mhc.train.checkpoint import load_checkpoint, save_checkpoint
+from mhc.train.logger import TrainLogger
+from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
+from mhc.train.networks import Controller, Critic, RunningNorm
+from mhc.train.ppo import Rollout, compute_gae, ppo_update
+
+CHECKPOINT = "checkpoint.pt"
+REWARD_TERMS = ("tracking", "r_height", "r_orientation", "r_velocity", "r_joints", "energy")
+
+
+def load_training_dataset(data) -> Dataset:
+    """The dataset of data.dataset (a prepared .npz, or a manifest name/path prepared in memory), cut to data.clips."""
+    if str(data.dataset).endswith(".npz"):
+        dataset = load_dataset(data.dataset)
+    else:
+        from mhc.prepare import expand_inputs, prepare, resolve_manifest
+
+        dataset, _ = prepare(expand_inputs([str(resolve_manifest(data.dataset))]))
+    if data.clips:
+        motions = [dataset.get(name) for name in data.clips]
+        weights = [dataset.weights[dataset.names().index(m.name)] for m in motions]
+        dataset = Dataset(motions, weights)
+    return dataset
+
+
+def build_models(config: TrainConfig, obs_size: int):
+    """Controller, critic, observation normaliser and discriminators of a config."""
+    m = config.model
+    controller = Controller(obs_size, m.encoder, m.policy, m.log_std)
+    critic = Critic(obs_size, m.encoder, m.critic)
+    return controller, critic, RunningNorm(obs_size), PartDiscriminators(config.amp.window, m.discriminator,
+                                                                          m.separate_discriminators)  # fmt: skip
+
+
+@dataclass
+class EpisodeStats:
+    """Running return and length per env, and what the episodes that ended this iteration reached."""
+
+    returns: torch.Tensor
+    lengths: torch.Tensor
+
+    @classmethod
+    def zeros(cls, n: int) -> EpisodeStats:
+        return cls(torch.zeros(n), torch.zeros(n))
+
+
+class Trainer:
+    """Builds everything from a config and a run folder; `train()` runs until a limit or a stop request."""
+
+    def __init__(self, config: TrainConfig, run_dir: str | Path, resume: bool = False, log=None,
+                 tensorboard: bool = True):
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.log = log or (lambda message: None)
+        payload = None
+        if resume:
+            payload = load_checkpoint(self.run_dir / CHECKPOINT)
+            saved = config_from_dict(payload["config"], f"{self.run_dir / CHECKPOINT}")
+            config = _merge_for_resume(saved, config, self.run_dir / CHECKPOINT)
+        self.config = config
+        self._seed(config.seed)
+        if config.run.threads:
+            torch.set_num_threads(config.run.threads)
+        self.dataset = load_training_dataset(config.data)
+        self._build_env()
+        self.controller, self.critic, self.obs_norm, self.disc = build_models(config, self.env.observation_size)
+        self.disc_norm = RunningNorm(POSE_SIZE)
+        self.demo = DemoWindows(self.dataset, config.amp.window)
+        self.disc_norm.update(self.demo.features)  # fixed statistics of the dataset's poses
+        self.optimizer = torch.optim.Adam([*self.controller.parameters(), *self.critic.parameters()], lr=config.ppo.lr)
+        self.disc_optimizer = torch.optim.Adam(self.disc.parameters(), lr=config.amp.lr,
+                                               weight_decay=config.amp.weight_decay)  # fmt: skip
+        self.replay = ReplayBuffer(config.amp.replay, config.amp.window * POSE_SIZE)
+        self.history = WindowHistory(self.config.num_envs, config.amp.window)
+        self.episodes = EpisodeStats.zeros(self.config.num_envs)
+        self.iteration, self.samples, self.elapsed = 0, 0, 0.0
+        self.stop_requested = False
+        if payload is None:
+            self.obs = self.env.reset()
+            self.obs_norm.update(self.obs)
+            self.history.start(torch.arange(self.config.num_envs), self.obs[:, :POSE_SIZE])
+        else:
+            self._load(payload)
+        self.logger = TrainLogger(self.run_dir, self.iteration if payload is not None else None, tensorboard)
+
+    # -- setup ----------------------------------------------------------------------------------------------
+
+    def _seed(self, seed: int) -> None:
+        torch.manual_seed(seed)  # all of the trainer's own draws use self.generator; the sampler has its own
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def _build_env(self) -> None:
+        c = self.config
+        fallen = self._fallen_bank() if c.env.p_fallen > 0 else None
+        masks = MaskSampler(p_joint=c.env.p_joint_mask) if c.env.masks else MaskSampler({"full": 1.0}, p_joint=0.0)
+        mplus = mplus_from_dataset(self.dataset, pairs="all" if c.data.mplus else 0)
+        sampler = EpisodeSampler(mplus, c.env.episode_length, (c.env.piece_min, c.env.piece_max), c.env.p_fallen,
+                                 fallen, masks, seed=c.seed)  # fmt: skip
+        env_config = EnvConfig(c.env.horizon, c.env.episode_length, True, c.env.no_termination_fraction)
+        self.env = HumanoidVecEnv(c.num_envs, sampler, env_config, workers=c.env.workers)
+
+    def _fallen_bank(self) -> torch.Tensor:
+        c = self.config.data
+        if c.fallen_bank:
+            return load_fallen_bank(c.fallen_bank)
+        path = self.run_dir / "fallen.npz"
+        if not path.is_file():
+            self.log(f"building a fallen-pose bank of {c.fallen_count} poses into {path}")
+            frames, _ = build_fallen_bank(self.dataset, c.fallen_count, seed=self.config.seed)
+            save_fallen_bank(path, frames)
+        return load_fallen_bank(path)
+
+    # -- the loop -------------------------------------------------------------------------------------------
+
+    def train(self, progress=None) -> dict:
+        """Iterate until max_samples or max_time (run section) or request_stop(); checkpoints at the end."""
+        run = self.config.run
+        start = time.perf_counter() - self.elapsed
+        last = {}
+        try:
+            while not self._limit_reached(time.perf_counter() - start) and not self.stop_requested:
+                last = self.iterate()
+                self.elapsed = time.perf_counter() - start
+                self.logger.log(self.iteration, {**last, "elapsed_seconds": self.elapsed})
+                if progress is not None:
+                    progress(self, last)
+                if self.iteration % run.checkpoint_every == 0:
+                    self.save()
+        finally:
+            self.elapsed = time.perf_counter() - start
+        self.save()
+        return last
+
+    def _limit_reached(self, elapsed: float) -> bool:
+        run = self.config.run
+        return bool((run.max_samples and self.samples >= run.max_samples) or (run.max_time and elapsed >= run.max_time))
+
+    def request_stop(self) -> None:
+        """Finish the current iteration, checkpoint and return (SIGINT/SIGTERM handlers call this)."""
+        self.stop_requested = True
+
+    def iterate(self) -> dict:
+        """One rollout, discriminator and PPO update; returns the iteration's scalars (also logged by the caller)."""
+        t0 = time.perf_counter()
+        rollout, windows, valid, stats = self._rollout()
+        t1 = time.perf_counter()
+        c = self.config
+        style, disc_stats = self._style_and_discriminator(windows, valid)
+        energy = c.amp.energy_weight * stats.pop("energy_steps")
+        rollout.rewards = compute_reward(stats.pop("tracking_steps"), style, energy,
+                                         c.amp.tracking_weight, c.amp.style_weight)  # fmt: skip
+        if c.amp.clamp_reward:  # measured: unclamped, episodes on the walk fell from 24 to 9 steps in 128k samples
+            rollout.rewards.clamp_(min=0.0)
+        with torch.no_grad():
+            last_value = self.critic(self.obs_norm(self.obs))
+        advantages, returns = compute_gae(rollout, last_value, c.ppo.gamma, c.ppo.lam)
+        ppo_stats = ppo_update(self.controller, self.critic, self.obs_norm, self.optimizer, rollout, advantages,
+                               returns, c.ppo, self.generator, autocast=c.ppo.bf16)  # fmt: skip
+        self.obs_norm.update(rollout.obs[rollout.weight > 0])
+        t2 = time.perf_counter()
+        steps = rollout.rewards.numel()
+        self.samples += steps
+        self.iteration += 1
+        return {
+            "samples": self.samples, "reward": float(rollout.rewards.mean()), "style": float(style.mean()),
+            **stats, **disc_stats, **ppo_stats, "rollout_seconds": t1 - t0, "update_seconds": t2 - t1,
+            "samples_per_second": steps / (t2 - t0), "blowups": self.env.blowups,
+        }  # fmt: skip
+
+    @torch.no_grad()
+    def _rollout(self):
+        c, env = self.config, self.env
+        steps, n = c.ppo.rollout, c.num_envs
+        rollout = Rollout.empty(steps, n, env.observation_size, 28)
+        windows = torch.zeros(steps, n, c.amp.window * POSE_SIZE)
+        tracking, energy = torch.zeros(steps, n), torch.zeros(steps, n)
+        sums = dict.fromkeys(REWARD_TERMS, 0.0)
+        ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
+        obs = self.obs
+        for t in range(steps):
+            normed = self.obs_norm(obs)
+            mean = self.controller(normed)
+            action = self.controller.sample(mean, self.generator)
+            rollout.obs[t], rollout.actions[t] = obs, action
+            rollout.log_probs[t], rollout.values[t] = self.controller.log_prob(mean, action), self.critic(normed)
+            obs, _, done, info = env.step(action)
+            windows[t] = self.history.push(info["final_obs"][:, :POSE_SIZE])
+            tracking[t], energy[t] = info["tracking"], info["energy"]
+            rollout.done[t] = done.float()
+            rollout.weight[t] = (~info["invalid"]).float()
+            timeout = info["timeout"]
+            if timeout.any():
+                rollout.bootstrap[t, timeout] = self.critic(self.obs_norm(info["final_obs"][timeout]))
+            for k in REWARD_TERMS:
+                sums[k] += float(info[k].mean())
+            self._count_episodes(done, info, tracking[t], ended)
+            if done.any():
+                ids = torch.nonzero(done).squeeze(1)
+                self.history.start(ids, obs[ids, :POSE_SIZE])
+        self.obs = obs
+        stats = {f"mean_{k}": v / steps for k, v in sums.items()}
+        if ended["episodes"]:
+            stats["episode_length"] = float(np.mean(ended["lengths"]))
+            stats["episode_tracking_return"] = float(np.mean(ended["returns"]))
+            stats["fall_rate"] = ended["falls"] / ended["episodes"]
+        stats["tracking_steps"], stats["energy_steps"] = tracking, energy
+        return rollout, windows, rollout.weight > 0, stats
+
+    def _count_episodes(self, done, info, tracking, ended) -> None:
+        self.episodes.returns += tracking
+        self.episodes.lengths += 1
+        if done.any():
+            ended["returns"] += self.episodes.returns[done].tolist()
+            ended["lengths"] += self.episodes.lengths[done].tolist()
+            ended["falls"] += int(info["fall"].sum())
+            ended["episodes"] += int(done.sum())
+            self.episodes.returns[done] = 0.0
+            self.episodes.lengths[done] = 0.0
+
+    def _normalise_windows(self, windows: torch.Tensor) -> torch.Tensor:
+        shape = windows.shape
+        return self.disc_norm(windows.reshape(*shape[:-1], -1, POSE_SIZE)).reshape(shape)
+
+    def _style_and_discriminator(self, windows: torch.Tensor, valid: torch.Tensor):
+        """Style rewards (T, N) of the rollout's windows under the current discriminators, then their update."""
+        c = self.config.amp
+        with torch.no_grad():
+            logits = self.disc(self._normalise_windows(windows.flatten(0, 1)))
+            style = style_reward(logits).reshape(windows.shape[:2])
+        fresh = windows[valid]
+        stats: dict = {}
+        for _ in range(c.steps if fresh.shape[0] else 0):
+            half = c.batch // 2
+            pick = torch.randint(0, fresh.shape[0], (c.batch - half if self.replay.count else c.batch,),
+                                 generator=self.generator)  # fmt: skip
+            negative = fresh[pick]
+            if self.replay.count:
+                negative = torch.cat((negative, self.replay.sample(half, self.generator)))
+            positive = self.demo.sample(c.batch, self.generator)
+            loss, stats = discriminator_loss(self.disc, self._normalise_windows(positive),
+                                             self._normalise_windows(negative), c.grad_penalty, c.logit_reg)  # fmt: skip
+            self.disc_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.disc_optimizer.step()
+        self.replay.add(fresh)
+        return style, stats
+
+    # -- checkpoints ----------------------------------------------------------------------------------------
+
+    def save(self) -> Path:
+        """Write the run's checkpoint (atomically) and the resolved config beside it."""
+        import yaml
+
+        with tempfile.TemporaryDirectory(dir=self.run_dir) as scratch:
+            env_state = self.env.state_dict(str(Path(scratch) / "physics"))
+        env_state["physics"] = [torch.frombuffer(bytearray(b), dtype=torch.uint8) for b in env_state["physics"]]
+        payload = {
+            "config": config_to_dict(self.config), "iteration": self.iteration, "samples": self.samples,
+            "elapsed": self.elapsed, "obs_size": self.env.observation_size,
+            "controller": self.controller.state_dict(), "critic": self.critic.state_dict(),
+            "obs_norm": self.obs_norm.state_dict(), "disc": self.disc.state_dict(),
+            "disc_norm": self.disc_norm.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "disc_optimizer": self.disc_optimizer.state_dict(), "replay": self.replay.state_dict(),
+            "env": env_state, "obs": self.obs, "history": self.history.buffer,
+            "episodes": {"returns": self.episodes.returns, "lengths": self.episodes.lengths},
+            "rng": {"trainer": self.generator.get_state(), "torch": torch.get_rng_state()},
+        }  # fmt: skip
+        path = self.run_dir / CHECKPOINT
+        save_checkpoint(path, payload)
+        tmp = self.run_dir / ".config.yaml.tmp"
+        tmp.write_text(yaml.safe_dump(config_to_dict(self.config), sort_keys=False))
+        tmp.replace(self.run_dir / "config.yaml")
+        return path
+
+    def _load(self, payload: dict) -> None:
+        where = self.run_dir / CHECKPOINT
+        if payload.get("obs_size") != self.env.observation_size:
+            raise ValueError(f"{where}: observations of {payload.get('obs_size')} values, this env gives "
+                             f"{self.env.observation_size}")  # fmt: skip
+        try:
+            for name in ("controller", "critic", "obs_norm", "disc", "disc_norm", "optimizer", "disc_optimizer"):
+                getattr(self, name).load_state_dict(payload[name])
+            self.replay.load_state_dict(payload["replay"])
+            env_state = dict(payload["env"])
+            env_state["physics"] = [t.numpy().tobytes() for t in env_state["physics"]]
+            with tempfile.TemporaryDirectory(dir=self.run_dir) as scratch:
+                self.env.load_state_dict(env_state, str(Path(scratch) / "physics"))
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise ValueError(f"{where}: does not fit this config ({type(exc).__name__}: {str(exc)[:300]})") from None
+        self.obs, self.history.buffer = payload["obs"], payload["history"]
+        self.episodes = EpisodeStats(payload["episodes"]["returns"], payload["episodes"]["lengths"])
+        self.iteration, self.samples, self.elapsed = payload["iteration"], payload["samples"], payload["elapsed"]
+        rng = payload["rng"]
+        self.generator.set_state(rng["trainer"])
+        torch.set_rng_state(rng["torch"])
+
+    def close(self) -> None:
+        self.logger.close()
+        self.env.close()
+
+
+def _merge_for_resume(saved: TrainConfig, given: TrainConfig, where: Path) -> TrainConfig:
+    """The checkpoint's config with the given run section (limits, checkpoint period, threads, device); any
+    other difference is an error, as it would not continue the same run."""
+    for section in ("seed", "data", "env", "model", "ppo", "amp"):
+        if getattr(saved, section) != getattr(given, section):
+            raise ValueError(f"{where}: --resume with a different {section} section than the checkpoint's; "
+                             f"resume with the same config, or start a new run folder")  # fmt: skip
+    saved.run = given.run
+    return saved
