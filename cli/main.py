@@ -28,9 +28,9 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from cli import augment, directive, fallen_bank, info, plot, prepare_data, show, train  # noqa: E402
+from cli import augment, directive, evaluate, fallen_bank, info, play, plot, prepare_data, show, train  # noqa: E402
 
-STAGES = (prepare_data, augment, fallen_bank, directive, train, plot, show, info)
+STAGES = (prepare_data, augment, fallen_bank, directive, train, plot, evaluate, play, show, info)
 
 
 def build_parser() -> argparse.ArgumentParser:

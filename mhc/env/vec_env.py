@@ -93,7 +93,8 @@ class HumanoidVecEnv:
 
         Returns observations (N, O) (of the new episode where one ended), rewards (N,) without the style term,
         done (N,) bool, and info: per-term rewards, "fall", "timeout", "invalid" (blown up: reset, and not to be
-        trained on), "final_obs" (the observation before an auto-reset), the running "blowups" count."""
+        trained on), "final_obs" and "frames" (the observation and the frames before an auto-reset), the
+        running "blowups" count."""
         action = action.detach().float().clamp(-1.0, 1.0)
         target_quat = self.actions.to_joint_quat(action)
         self.pool.step(target_quat.double().numpy())
@@ -119,7 +120,7 @@ class HumanoidVecEnv:
             "tracking": tracking.total, "r_height": tracking.height, "r_orientation": tracking.orientation,
             "r_velocity": tracking.velocity, "r_joints": tracking.joints, "energy": energy, "torque_l1": torque,
             "fall": fall, "timeout": timeout & ~fall & ~invalid, "invalid": invalid, "final_obs": final_obs,
-            "fallen_start": self.fallen_start.clone(),
+            "fallen_start": self.fallen_start.clone(), "frames": self.frames.clone(),
         }  # fmt: skip
         obs = final_obs
         if done.any():
