@@ -25,7 +25,14 @@ demo: $(STAMP)
 	$(BIN)/mhc augment $(OUT)/deepmimic.npz -o $(OUT)/mplus.npz
 	$(BIN)/mhc show $(OUT)/deepmimic.npz --clip humanoid3d_walk -o $(OUT)/humanoid3d_walk.mp4
 	$(BIN)/mhc show $(OUT)/deepmimic.npz --combine humanoid3d_walk humanoid3d_punch -o $(OUT)/walk_punch.mp4
-	@echo "demo: dataset $(OUT)/deepmimic.npz, M+ $(OUT)/mplus.npz, videos $(OUT)/humanoid3d_walk.mp4 $(OUT)/walk_punch.mp4"
+	$(BIN)/mhc train --config configs/smoke.yaml --dataset $(OUT)/deepmimic.npz --out $(OUT)/smoke
+	$(BIN)/mhc plot $(OUT)/smoke
+	$(BIN)/mhc directive $(OUT)/deepmimic.npz --clip humanoid3d_walk --mask keypoints -o $(OUT)/walk_keypoints.npz
+	$(BIN)/mhc play $(OUT)/smoke $(OUT)/walk_keypoints.npz -o $(OUT)/walk_keypoints_played.mp4
+	$(BIN)/mhc evaluate $(OUT)/smoke --dataset $(OUT)/deepmimic.npz --clip humanoid3d_walk --clip humanoid3d_run \
+		--clip humanoid3d_punch --max-frames 90 -o $(OUT)/report
+	@echo "demo: dataset $(OUT)/deepmimic.npz, M+ $(OUT)/mplus.npz, videos $(OUT)/humanoid3d_walk.mp4 $(OUT)/walk_punch.mp4,"
+	@echo "      smoke run $(OUT)/smoke (curves in plots/), playback $(OUT)/walk_keypoints_played.mp4, report $(OUT)/report/report.md"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -36,6 +43,8 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fk.py
 	$(BIN)/python benchmarks/bench_sampler.py
+	$(BIN)/python benchmarks/bench_env.py
+	$(BIN)/python benchmarks/bench_train.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache

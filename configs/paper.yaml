@@ -12,5 +12,5 @@ model:
   log_std: -2.9
   separate_discriminators: false
 ppo: {gamma: 0.99, lam: 0.95, clip: 0.2, lr: 2.0e-5, rollout: 32, epochs: 5, minibatch: 16384}
-amp: {window: 10, lr: 1.0e-5, grad_penalty: 5.0, logit_reg: 0.05, replay: 200000, batch: 4096, steps: 5}
+amp: {window: 10, lr: 1.0e-5, grad_penalty: 5.0, logit_reg: 0.05, replay: 200000, batch: 4096, steps: 5, energy_weight: 1.0}
 run: {checkpoint_every: 50, device: auto}

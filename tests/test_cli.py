@@ -26,7 +26,8 @@ def mhc(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 def test_help_lists_every_subcommand_with_examples():
     top = mhc("--help").stdout
-    for command in ("prepare-data", "augment", "directive", "show", "info"):
+    for command in ("prepare-data", "augment", "fallen-bank", "directive", "train", "plot", "evaluate", "play", "show",
+                    "info"):
         assert command in top
         assert "example" in mhc(command, "--help").stdout
 

@@ -151,6 +151,11 @@ def _coerce(value, default, key: str):
             raise ValueError(f"{key}: expected true/false, got {value!r}")
         return value
     if isinstance(default, (int, float)):
+        if isinstance(value, str):  # YAML reads "1e-3" (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{key}: expected a number, got {value!r}")
         if isinstance(default, int) and not float(value).is_integer():

@@ -1,0 +1,31 @@
+import pytest
+
+from mhc.train.config import config_from_dict, config_to_dict, load_config
+from tests.conftest import REPO
+
+
+@pytest.mark.parametrize("name", ["default", "smoke", "paper"])
+def test_shipped_configs_load_and_round_trip(name):
+    config = load_config(REPO / "configs" / f"{name}.yaml")
+    assert config_from_dict(config_to_dict(config)) == config
+
+
+def test_overrides_win_over_the_file_and_are_typed():
+    config = load_config(REPO / "configs" / "smoke.yaml", {"ppo.lr": "1e-3", "env.workers": 2, "data.clips": "[a, b]"})
+    assert config.ppo.lr == pytest.approx(1e-3) and config.env.workers == 2 and config.data.clips == ["a", "b"]
+    assert config.env.envs_per_worker == 16  # from the file
+
+
+def test_unknown_keys_and_wrong_types_name_the_file_and_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("ppo: {lrr: 0.1}\n")
+    with pytest.raises(ValueError, match=r"bad\.yaml.*lrr"):
+        load_config(bad)
+    bad.write_text("env: {workers: two}\n")
+    with pytest.raises(ValueError, match=r"bad\.yaml: env\.workers: expected a number"):
+        load_config(bad)
+    bad.write_text("ppo: [unclosed\n")
+    with pytest.raises(ValueError, match=r"bad\.yaml: not valid YAML"):
+        load_config(bad)
+    with pytest.raises(ValueError, match="amp.window"):
+        load_config(None, {"amp.window": 1})

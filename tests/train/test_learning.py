@@ -1,0 +1,66 @@
+"""Evidence that the learner learns: ~100k samples on the embedded walk clip raise the deterministic tracking
+reward of the controller (mean action, fixed starts, no early termination) above the initial policy's.
+
+Measured on the 2-core dev machine (seed 0): 0.046 before, 0.055 after 98 iterations (~2 min). The margin
+asserted, 0.005, is about half of that rise; the run is deterministic for a given torch build and thread count.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mhc.augment import loop_to_length
+from mhc.episodes import EpisodeBatch
+from mhc.evaluate.harness import record
+from mhc.masks import preset_mask
+from mhc.rewards import compute_tracking_reward
+from mhc.train.config import load_config
+from mhc.train.trainer import Trainer
+from tests.conftest import REPO
+
+WALK_ONLY = {
+    "data.clips": ["humanoid3d_walk"], "env.envs_per_worker": 32, "env.masks": False, "env.p_fallen": 0.0,
+    "env.no_termination_fraction": 0.0, "model.encoder": [128], "model.policy": [128, 128],
+    "model.critic": [128, 128], "model.discriminator": [128], "ppo.rollout": 32, "ppo.epochs": 4,
+    "ppo.minibatch": 512, "amp.replay": 8192, "amp.batch": 256, "amp.steps": 2, "run.max_samples": 100_000,
+    "run.checkpoint_every": 10**6,
+}  # fmt: skip
+
+
+class _MeanAction:
+    def __init__(self, trainer):
+        self.trainer = trainer
+
+    @torch.no_grad()
+    def __call__(self, obs, env):
+        return self.trainer.controller(self.trainer.obs_norm(obs)).clamp(-1.0, 1.0)
+
+
+def _walk_episodes(trainer, length: int = 90) -> EpisodeBatch:
+    frames = loop_to_length(trainer.dataset.motions[0], 200).frames
+    starts = range(0, 80, 10)
+    n = len(starts)
+    return EpisodeBatch(torch.stack([frames[s] for s in starts]), torch.stack([frames[s : s + length] for s in starts]),
+                        preset_mask("full")[None].expand(n, -1).clone(), torch.full((n,), -1),
+                        torch.zeros(n, dtype=torch.bool))  # fmt: skip
+
+
+def _tracking(trainer, episodes) -> float:
+    recordings = record(_MeanAction(trainer), episodes, trainer.config.env.horizon)
+    scores = [compute_tracking_reward(r.sim, r.ref, r.mask.expand(r.sim.shape[0], -1)).total.mean() for r in recordings]
+    return float(torch.stack(scores).mean())
+
+
+@pytest.mark.slow
+def test_training_on_the_walk_raises_the_tracking_reward(tmp_path):
+    config = load_config(REPO / "configs" / "smoke.yaml", WALK_ONLY)
+    trainer = Trainer(config, tmp_path, tensorboard=False)
+    try:
+        episodes = _walk_episodes(trainer)
+        before = _tracking(trainer, episodes)
+        trainer.train()
+        after = _tracking(trainer, episodes)
+    finally:
+        trainer.close()
+    assert after > before + 0.005, f"tracking reward {before:.4f} -> {after:.4f}"

@@ -1,0 +1,59 @@
+import torch
+
+from mhc.env.observations import POSE_SIZE, pose_feature_indices
+from mhc.humanoid import spec
+from mhc.train.amp import PARTS, PartDiscriminators, ReplayBuffer, style_reward
+from mhc.train.networks import RunningNorm
+from mhc.train.ppo import Rollout, compute_gae
+
+
+def test_pose_feature_parts_cover_the_pose_once():
+    assert pose_feature_indices(spec.BODY_NAMES, root=True) == list(range(POSE_SIZE))
+    left, right = set(PARTS["upper_left"]), set(PARTS["upper_right"])
+    assert set(PARTS["full_body"]) == set(range(POSE_SIZE))
+    assert left & right == set(pose_feature_indices(("torso", "head"), root=False))  # only the shared trunk
+    assert set(PARTS["root"]) < set(PARTS["lower_body"])
+
+
+def test_running_norm_matches_the_batch_statistics():
+    x = torch.randn(1000, 3) * torch.tensor([1.0, 5.0, 0.1]) + torch.tensor([2.0, -1.0, 0.0])
+    norm = RunningNorm(3, clip=100.0)
+    for chunk in x.split(137):
+        norm.update(chunk)
+    assert torch.allclose(norm.mean.float(), x.mean(0), atol=1e-5)
+    assert torch.allclose(norm.var.float(), x.var(0, unbiased=False), rtol=1e-4)
+
+
+def test_gae_by_hand_with_a_timeout_and_a_fall():
+    # one env, 3 steps: step 1 times out (bootstrap 2.0), step 2 falls (terminal)
+    r = Rollout.empty(3, 1, 4, 2)
+    r.rewards[:, 0] = torch.tensor([1.0, 1.0, 1.0])
+    r.values[:, 0] = torch.tensor([0.5, 0.5, 0.5])
+    r.done[:, 0] = torch.tensor([0.0, 1.0, 1.0])
+    r.bootstrap[1, 0] = 2.0
+    g, lam = 0.9, 0.8
+    adv, ret = compute_gae(r, torch.tensor([7.0]), g, lam)
+    d2 = 1.0 - 0.5  # fall: no next value
+    d1 = 1.0 + g * 2.0 - 0.5  # timeout: bootstrapped, no carry from step 2
+    d0 = 1.0 + g * 0.5 - 0.5
+    expected = torch.tensor([d0 + g * lam * d1, d1, d2])
+    assert torch.allclose(adv[:, 0], expected) and torch.allclose(ret[:, 0], expected + 0.5)
+
+
+def test_style_reward_and_shared_discriminator_shapes():
+    logits = torch.tensor([[0.0] * 5, [-20.0] * 5, [20.0] * 5])
+    r = style_reward(logits)
+    assert torch.allclose(r[0], torch.log(torch.tensor(2.0)))  # D = 0.5 -> -log(0.5)
+    assert r[1] < 1e-6 and torch.isclose(r[2], -torch.log(torch.tensor(1e-4)))  # clamped
+    for separate in (False, True):
+        d = PartDiscriminators(3, [16], separate)
+        assert d(torch.randn(4, 3 * POSE_SIZE)).shape == (4, 5)
+
+
+def test_replay_buffer_wraps_and_round_trips():
+    buf = ReplayBuffer(5, 2)
+    buf.add(torch.arange(14.0).reshape(7, 2))
+    assert buf.count == 5 and set(buf.data[:, 0].tolist()) == {4.0, 6.0, 8.0, 10.0, 12.0}
+    other = ReplayBuffer(5, 2)
+    other.load_state_dict(buf.state_dict())
+    assert torch.equal(other.data, buf.data) and other.next == buf.next

@@ -1,0 +1,114 @@
+"""`mhc train`, `plot`, `evaluate` and `play` end to end on the smoke config, in subprocesses as CI runs them."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import cv2
+import pytest
+import torch
+
+from tests.conftest import REPO
+from tests.test_cli import mhc
+
+SMOKE = str(REPO / "configs" / "smoke.yaml")
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("smoke")
+    summary = json.loads(mhc("train", "--config", SMOKE, "--out", str(run), "--json").stdout)
+    return run, summary
+
+
+def test_smoke_training_writes_checkpoint_config_logs_and_plots(smoke_run):
+    run, summary = smoke_run
+    assert summary["samples"] >= 2048 and summary["stopped_by"] is None
+    for name in ("checkpoint.pt", "config.yaml", "progress.csv", "fallen.npz"):
+        assert (run / name).is_file(), name
+    assert any((run / "tb").iterdir())
+    header = (run / "progress.csv").read_text().splitlines()[0].split(",")
+    for column in ("mean_tracking", "style", "mean_energy", "D_upper_left_demo", "acc_full_body", "episode_length",
+                   "fall_rate", "samples_per_second", "rollout_seconds", "update_seconds"):
+        assert column in header, column
+    out = run / "plots"
+    mhc("plot", str(run), "-o", str(out))
+    assert (out / "reward.png").stat().st_size > 1000 and (out / "discriminator.png").is_file()
+
+
+def _train_until_sigterm(run) -> int:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", "--config", SMOKE, "--out", str(run),
+                             "--max-samples", "1000000", "--checkpoint-every", "1000"], env=env, cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    progress = run / "progress.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not progress.exists() or len(progress.read_text().splitlines()) < 4):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=120)
+    return proc.returncode
+
+
+def test_sigterm_checkpoints_and_resume_continues_bit_for_bit(tmp_path):
+    interrupted, straight = tmp_path / "interrupted", tmp_path / "straight"
+    assert _train_until_sigterm(interrupted) == 143
+    stopped_at = torch.load(interrupted / "checkpoint.pt", weights_only=True)["samples"]
+    target = stopped_at + 3 * 256  # three more smoke iterations
+    mhc("train", "--out", str(interrupted), "--resume", "--max-samples", str(target))
+    mhc("train", "--config", SMOKE, "--out", str(straight), "--max-samples", str(target))
+    a, b = (torch.load(r / "checkpoint.pt", weights_only=True) for r in (interrupted, straight))
+    assert a["samples"] == b["samples"] == target
+    for key in a["controller"]:
+        assert torch.equal(a["controller"][key], b["controller"][key]), key
+    assert torch.equal(a["obs"], b["obs"]) and torch.equal(a["env"]["frames"], b["env"]["frames"])
+    rows = [(r / "progress.csv").read_text().splitlines() for r in (interrupted, straight)]
+    assert len(rows[0]) == len(rows[1])  # the resumed log has no gap and no duplicate
+
+
+def test_bad_checkpoints_and_configs_fail_with_one_clear_line(tmp_path, smoke_run):
+    run = tmp_path / "broken"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    for args in (("train", "--out", str(run), "--resume", "--config", SMOKE),
+                 ("evaluate", str(run), "-o", str(tmp_path / "r")),
+                 ("play", str(run), "x.npz", "-o", str(tmp_path / "v.mp4"))):  # fmt: skip
+        result = mhc(*args, check=False)
+        assert result.returncode == 2, args
+        assert "checkpoint.pt: not a readable checkpoint" in result.stderr and len(result.stderr.splitlines()) == 1
+    result = mhc("train", "--config", SMOKE, "--out", str(tmp_path / "x"), "--set", "ppo.nope=1", check=False)
+    assert result.returncode == 2 and "nope" in result.stderr
+    # resuming with a different learner is refused, not silently merged
+    result = mhc("train", "--out", str(smoke_run[0]), "--resume", "--set", "ppo.lr=0.5", check=False)
+    assert result.returncode == 2 and "different ppo section" in result.stderr
+
+
+def test_evaluate_and_play_on_the_smoke_checkpoint(tmp_path, smoke_run):
+    run = smoke_run[0]
+    report = tmp_path / "report"
+    result = mhc("evaluate", str(run), "--clip", "humanoid3d_walk", "--clip", "humanoid3d_run",
+                 "--protocol", "imitation,complete", "--max-frames", "45", "-o", str(report), "--json")  # fmt: skip
+    summary = json.loads(result.stdout)["summary"]
+    data = json.loads((report / "report.json").read_text())
+    table = (report / "report.md").read_text()
+    for policy in ("controller", "zero_actions", "pd_tracking"):
+        s = data["summary"][policy]["imitation"]
+        assert f"| {policy} | {s['mpjpe_mm']:.1f} | {100 * s['success']:.1f} %" in table  # Markdown = JSON
+        assert s == summary[policy]["imitation"]
+    assert len([c for c in data["clips"]["controller"] if c["protocol"] == "complete"]) == 2 * 7
+    assert (report / "channel_masks.png").is_file() and (report / "joint_masking.png").is_file()
+    directive = tmp_path / "walk_kp.npz"
+    data_file = tmp_path / "deepmimic.npz"
+    mhc("prepare-data", "--dataset", "deepmimic", "-o", str(data_file))
+    mhc("directive", str(data_file), "--clip", "humanoid3d_walk", "--mask", "keypoints", "-o", str(directive))
+    video = tmp_path / "walk_kp.mp4"
+    played = json.loads(mhc("play", str(run), str(directive), "-o", str(video), "--size", "160x120",
+                            "--json").stdout)["played"][0]  # fmt: skip
+    capture = cv2.VideoCapture(str(video))
+    assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == played["frames"] > 1
+    assert (tmp_path / "walk_kp_motion.npz").is_file() and directive.is_file()
