@@ -58,6 +58,19 @@ class SimState:
     dof_vel: np.ndarray
 
 
+HUMANOID_SPACING = 20.0  # m between humanoids in one world
+
+
+def grid_offsets(n: int) -> np.ndarray:
+    """(n, 3) xy offsets on a square grid, HUMANOID_SPACING apart. Each humanoid lives at its state's position
+    plus its offset, so their bounding boxes rarely overlap: with all of them at one spot the broadphase pairs
+    grow as N² even though the pairs never collide (measured: the bare loop at N = 64 ran at 2,023 control
+    steps/s against 3,652 at N = 4). States read and written through the world never show the offset."""
+    side = int(np.ceil(np.sqrt(max(n, 1))))
+    k = np.arange(n)
+    return np.stack((k % side, k // side, np.zeros(n)), axis=1) * HUMANOID_SPACING
+
+
 def empty_state(n: int) -> SimState:
     """A zeroed state of n humanoids (identity rotations)."""
     return SimState(np.zeros((n, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)),
@@ -79,6 +92,7 @@ class BulletWorld:
                                     physicsClientId=c)  # fmt: skip
         self.plane = p.loadURDF("plane.urdf", physicsClientId=c)
         self.humanoids = [BulletHumanoid(c, inertia_scale=config.inertia_scale) for _ in range(num_humanoids)]
+        self.offsets = grid_offsets(num_humanoids)
         self._disable_cross_collisions()
         first = self.humanoids[0]
         order = sorted(first.joint_of_body.items(), key=lambda item: item[1])
@@ -122,7 +136,7 @@ class BulletWorld:
     def reset(self, index: int, state: SimState, row: int = 0) -> None:
         """Put humanoid `index` in row `row` of `state` (pose and velocities)."""
         h, c = self.humanoids[index], self.client
-        h.set_pose(state.root_pos[row], state.root_quat[row], state.joint_quat[row])
+        h.set_pose(state.root_pos[row] + self.offsets[index], state.root_quat[row], state.joint_quat[row])
         # PyBullet's base velocity is that of the base COM: v_com = v_pelvis + ω × (R · com)
         rot = np.asarray(p.getMatrixFromQuaternion(state.root_quat[row].tolist())).reshape(3, 3)
         omega = state.root_ang_vel[row]
@@ -202,7 +216,7 @@ class BulletWorld:
             out.dof_vel[i] = [x for s in states for x in s[1]]
         quat, ang = base[:, 3:7], base[:, 10:13]
         com = _rotate(quat, self.humanoids[0].base_com)  # the base frame is the pelvis COM frame
-        out.root_pos[:] = base[:, 0:3] - com
+        out.root_pos[:] = base[:, 0:3] - com - self.offsets
         out.root_quat[:] = quat
         out.root_ang_vel[:] = ang
         out.root_lin_vel[:] = base[:, 7:10] - np.cross(ang, com)  # of the pelvis frame

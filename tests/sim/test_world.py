@@ -19,6 +19,15 @@ def test_reset_then_read_back_round_trips_every_channel(deepmimic_dataset):
         for i in range(3):
             world.reset(i, state, i)
         back = frames_from_state(world.read_state())
+        # each humanoid really sits at its state plus its grid offset in PyBullet (the offset never shows outside)
+        import pybullet as p
+
+        for i in (1, 2):
+            pelvis, _ = p.getBasePositionAndOrientation(world.humanoids[i].id, physicsClientId=world.client)
+            com = world.humanoids[i].base_com
+            expected = state.root_pos[i] + world.offsets[i]
+            assert np.linalg.norm(world.offsets[i][:2]) >= 20.0 - 1e-9
+            assert np.linalg.norm(np.asarray(pelvis) - expected) < np.linalg.norm(com) + 1e-6
     finally:
         world.close()
     for name in LAYOUT.names:  # velocities included: PyBullet's base velocity is taken at the COM, ours at the pelvis
