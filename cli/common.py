@@ -71,3 +71,38 @@ def output_paths(out, motions: list, suffix: str) -> list:
     if out.suffix:
         raise ValueError(f"{out}: several outputs need a folder for -o, not a file")
     return [out / f"{m.name.replace('|', '+')}{suffix}" for m in motions]
+
+
+def write_directives_batch(jobs: list[tuple[str, object]], out, as_json: bool, unit: str = "file") -> int:
+    """Run converter jobs [(input name, () -> [Directive])], write each directive under `out` (a file for one
+    directive, else a folder: <name>.npz), report per-input errors, print the summary; returns the exit code
+    (0 all converted, 1 some failed, 2 none)."""
+    from mhc.directive import save_directive
+
+    out = Path(out)
+    written, errors = [], {}
+    with progress(len(jobs), "converting", unit=unit) as bar:
+        for source, job in jobs:
+            try:
+                directives = job()
+                if out.suffix and (len(jobs) > 1 or len(directives) > 1):
+                    raise ValueError(f"{out}: several directives need a folder for -o, not a file")
+                for d in directives:
+                    path = out if out.suffix else out / f"{d.name.replace('|', '+')}.npz"
+                    save_directive(path, d)
+                    written.append({"input": source, "out": str(path), "frames": d.num_frames,
+                                    "seconds": d.num_frames / d.fps, "values_given_per_frame": float(d.mask.sum(1).float().mean()),
+                                    "provenance": d.provenance})  # fmt: skip
+            except (ValueError, OSError) as exc:
+                errors[source] = str(exc)
+                fail(str(exc) if str(exc).startswith(str(source)) else f"{source}: {exc}")
+            bar.update(1)
+    if as_json:
+        print_json({"written": written, "errors": errors})
+    else:
+        for w in written:
+            print(f"{w['input']}: wrote {w['out']} ({w['frames']} frames, {w['seconds']:.1f} s, "
+                  f"{w['values_given_per_frame']:.0f} values given per frame)")  # fmt: skip
+    if not written:
+        return EXIT_BAD_INPUT
+    return EXIT_SOME_FAILED if errors else EXIT_OK

@@ -28,9 +28,11 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from cli import augment, directive, evaluate, fallen_bank, info, play, plot, prepare_data, show, train  # noqa: E402
+from cli import (augment, directive, evaluate, fallen_bank, info, joystick, play, plot, prepare_data, show, text,  # noqa: E402
+                 track_video, train, vr)
 
-STAGES = (prepare_data, augment, fallen_bank, directive, train, plot, evaluate, play, show, info)
+STAGES = (prepare_data, augment, fallen_bank, directive, track_video, vr, joystick, text, train, plot, evaluate, play,
+          show, info)
 
 
 def build_parser() -> argparse.ArgumentParser:
