@@ -103,6 +103,11 @@ def write_directives_batch(jobs: list[tuple[str, object]], out, as_json: bool, u
         for w in written:
             print(f"{w['input']}: wrote {w['out']} ({w['frames']} frames, {w['seconds']:.1f} s, "
                   f"{w['values_given_per_frame']:.0f} values given per frame)")  # fmt: skip
-    if not written:
+    return batch_exit_code(len(written), len(errors))
+
+
+def batch_exit_code(done: int, failed: int) -> int:
+    """0 when every input went through, 1 when some failed, 2 when none went through."""
+    if not done:
         return EXIT_BAD_INPUT
-    return EXIT_SOME_FAILED if errors else EXIT_OK
+    return EXIT_SOME_FAILED if failed else EXIT_OK

@@ -12,8 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_SOME_FAILED, add_json_flag, add_stage_parser, fail, print_json,
-                        progress)  # fmt: skip
+from cli.common import add_json_flag, add_stage_parser, batch_exit_code, fail, print_json, progress
 
 
 def add_parser(subparsers) -> None:
@@ -75,6 +74,4 @@ def run(args) -> int:
         for r in played:
             print(f"{r['directive']}: {r['video']} ({r['frames']} frames, MPJPE {r['mpjpe_mm']:.0f} mm), "
                   f"motion {r['motion']}")  # fmt: skip
-    if not played:
-        return EXIT_BAD_INPUT
-    return EXIT_SOME_FAILED if errors else EXIT_OK
+    return batch_exit_code(len(played), len(errors))

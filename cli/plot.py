@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import EXIT_BAD_INPUT, EXIT_OK, EXIT_SOME_FAILED, add_json_flag, add_stage_parser, fail, print_json
+from cli.common import add_json_flag, add_stage_parser, batch_exit_code, fail, print_json
 
 
 def add_parser(subparsers) -> None:
@@ -39,6 +39,4 @@ def run(args) -> int:
     else:
         for run_dir, paths in written.items():
             print(f"{run_dir}: wrote {len(paths)} plots to {Path(paths[0]).parent}")
-    if not written:
-        return EXIT_BAD_INPUT
-    return EXIT_SOME_FAILED if errors else EXIT_OK
+    return batch_exit_code(len(written), len(errors))

@@ -99,7 +99,7 @@ def integrate(segments: list[dict]) -> dict[str, np.ndarray]:
     """Root position, heading and world velocity at 30 Hz from command segments."""
     per_frame = []
     for seg in segments:
-        per_frame += [seg] * max(1, int(round(seg["duration"] * FPS)))
+        per_frame += [seg] * max(1, round(seg["duration"] * FPS))
     n = len(per_frame) + 1
     pos, yaw, vel, height = np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros(n)
     height[0] = per_frame[0]["height"]

@@ -14,6 +14,7 @@ from mhc.episodes import EpisodeBatch
 from mhc.evaluate.harness import record
 from mhc.evaluate.metrics import RULES, clip_metrics, summarise
 from mhc.evaluate.protocols import CATCHUP_FAILED, CHANNEL_MASKS, JOINT_PERCENTS, PROTOCOLS
+from mhc.figures import pyplot, save_figure
 
 
 def _batches(cases: list) -> dict[int, list[int]]:
@@ -76,8 +77,9 @@ def markdown_table(summary: dict, dataset: str) -> str:
     protocols = [p for p in PROTOCOLS if any(p in s for s in summary.values())]
     head = "| policy | " + " | ".join(f"{p} MPJPE (mm) | {p} success" for p in protocols) + " |"
     rule = "|---|" + "---|---|" * len(protocols)
-    lines = [f"Dataset: {dataset}. Success rule: paper (fewer than 10 % failed frames; catch-up 25 %, after its "
-             f"transition window).", "", head, rule]  # fmt: skip
+    note = (f"Dataset: {dataset}. Success rule: paper (fewer than 10 % failed frames; catch-up 25 %, after its "
+            "transition window).")
+    lines = [note, "", head, rule]
     for policy, by_protocol in summary.items():
         cells = []
         for p in protocols:
@@ -107,11 +109,7 @@ def write_report(out_dir: str | Path, results: dict, summary: dict, dataset: str
 
 
 def _masking_plots(out: Path, summary: dict) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     groups = {"channel_masks": list(CHANNEL_MASKS),
               "joint_masking": ["keypoints"] + [f"keypoints_{p}%" for p in JOINT_PERCENTS[1:]]}  # fmt: skip
     paths = []
@@ -127,11 +125,5 @@ def _masking_plots(out: Path, summary: dict) -> list[Path]:
         for ax in axes:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = out / f"{name}.png"
-        tmp = out / f".{name}.tmp.png"
-        fig.savefig(tmp, dpi=100)
-        plt.close(fig)
-        os.replace(tmp, path)
-        paths.append(path)
+        paths.append(save_figure(fig, out / f"{name}.png"))
     return paths

@@ -7,6 +7,7 @@ maps both to 28 action means; the action std is fixed (not learned). The critic 
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -49,7 +50,7 @@ class RunningNorm(nn.Module):
 def mlp(sizes: list[int], out: int | None = None) -> nn.Sequential:
     """Linear + SiLU layers through `sizes`, then an optional linear output layer."""
     layers: list[nn.Module] = []
-    for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+    for a, b in itertools.pairwise(sizes):
         layers += [nn.Linear(a, b), nn.SiLU()]
     if out is not None:
         layers.append(nn.Linear(sizes[-1], out))

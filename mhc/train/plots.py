@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
+from mhc.figures import pyplot, save_figure
 from mhc.train.amp import PART_NAMES
 from mhc.train.logger import read_progress
 
@@ -25,11 +25,7 @@ FIGURES = {
 
 def plot_run(run_dir: str | Path, out: str | Path | None = None) -> list[Path]:
     """Write one PNG per figure (x = samples) into out (default run_dir/plots); returns the paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     data = read_progress(run_dir)
     out = Path(out) if out else Path(run_dir) / "plots"
     out.mkdir(parents=True, exist_ok=True)
@@ -45,11 +41,5 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> list[Path]:
         ax.set(title=f"{title} — {Path(run_dir).name}", xlabel="samples")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=2)
-        fig.tight_layout()
-        path = out / f"{name}.png"
-        tmp = out / f".{name}.tmp.png"
-        fig.savefig(tmp, dpi=100)
-        plt.close(fig)
-        os.replace(tmp, path)
-        paths.append(path)
+        paths.append(save_figure(fig, out / f"{name}.png"))
     return paths

@@ -28,8 +28,8 @@ from mhc.masks import MaskSampler
 from mhc.rewards import compute_reward
 from mhc.train.amp import DemoWindows, PartDiscriminators, ReplayBuffer, WindowHistory, discriminator_loss, style_reward
 from mhc.train.checkpoint import load_checkpoint, save_checkpoint
-from mhc.train.logger import TrainLogger
 from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
+from mhc.train.logger import TrainLogger
 from mhc.train.networks import Controller, Critic, RunningNorm
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
