@@ -58,14 +58,14 @@ def body_errors(sim: torch.Tensor, ref: torch.Tensor) -> tuple[torch.Tensor, tor
     return ((g_sim - r_sim) - (g_ref - r_ref)).norm(dim=-1), (g_sim - g_ref).norm(dim=-1)
 
 
-def clip_metrics(sim: torch.Tensor, ref: torch.Tensor, mask: torch.Tensor, skip: slice | None = None) -> ClipMetrics:
-    """Metrics of one clip; `skip` leaves out a span of frames (catch-up's transition window)."""
+def clip_metrics(sim: torch.Tensor, ref: torch.Tensor, mask: torch.Tensor, skip: list[slice] = ()) -> ClipMetrics:
+    """Metrics of one clip; `skip` leaves out spans of frames (catch-up's transition windows)."""
     mask = mask.expand(sim.shape[0], -1) if mask.ndim == 1 else mask
     local, world = body_errors(sim.float(), ref.float())
     bodies = selected_bodies(mask).float()
     keep = torch.ones(sim.shape[0], dtype=torch.bool)
-    if skip is not None:
-        keep[skip] = False
+    for span in skip:
+        keep[span] = False
     count = bodies.sum(-1)
     mean_local = (local * bodies).sum(-1) / count
     mean_world = (world * bodies).sum(-1) / count

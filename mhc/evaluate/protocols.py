@@ -1,9 +1,9 @@
 """The paper's four evaluation protocols as lists of named, fixed episode batches (deterministic from a seed).
 
   imitation  each clip from its first frame, full directive.
-  catchup    each clip, but the humanoid starts out of sync: from a random frame of another clip (or a fallen
-             pose from the bank), turned to a random heading at the clip's start. The first CATCHUP_SKIP frames
-             (2 s) are the transition and are left out of the metrics; success allows 25 % failed frames.
+  catchup    the directive joins two random subsequences; the humanoid starts out of sync, from a random frame
+             (or a fallen pose from the bank) under a random heading. The first CATCHUP_SKIP frames (2 s) and
+             1 s after the switch are transitions, left out of the metrics; success allows 25 % failed frames.
   combine    random (lower, upper) clip pairs: the root and legs of one clip with the upper body of another.
   complete   each clip under the channel masks full, proprio, proprio_fk and keypoints, and under keypoints
              with 25, 50 and 75 % of the bodies hidden (the same bodies for every clip of a setting, seeded).
@@ -13,24 +13,21 @@ Episodes are cut to at most `max_frames` frames; looping clips are extended to i
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
-from mhc.augment import combine, loop_to_length, yaw_frames
+from mhc.augment import combine, loop_to_length, mplus_from_dataset
 from mhc.dataset import Dataset
-from mhc.episodes import EpisodeBatch
-from mhc.layout import LAYOUT
-from mhc.masks import hide_bodies, preset_mask, sample_hidden_bodies
+from mhc.episodes import EpisodeBatch, EpisodeSampler
+from mhc.masks import MaskSampler, hide_bodies, preset_mask, sample_hidden_bodies
 
 PROTOCOLS = ("imitation", "catchup", "combine", "complete")
 CHANNEL_MASKS = ("full", "proprio", "proprio_fk", "keypoints")
 JOINT_PERCENTS = (0, 25, 50, 75)
 CATCHUP_SKIP = 60  # frames (2 s at 30 Hz)
 CATCHUP_FAILED = 0.25
-_ROOT_XY = LAYOUT.indices("root_pos", components=[0, 1])
 
 
 @dataclass
@@ -41,7 +38,7 @@ class Case:
     setting: str
     clip: str
     episode: EpisodeBatch
-    skip: int = 0
+    skip: list = field(default_factory=list)  # frame spans left out of the metrics
 
 
 def _frames(motion, max_frames: int) -> torch.Tensor:
@@ -87,25 +84,28 @@ def combine_pairs(dataset: Dataset, max_frames: int, seed: int = 0, pairs: int =
     return cases
 
 
-def catchup(dataset: Dataset, max_frames: int, seed: int = 0, fallen: torch.Tensor | None = None, **_) -> list[Case]:
-    rng = np.random.default_rng(seed)
+def catchup(dataset: Dataset, max_frames: int, seed: int = 0, fallen: torch.Tensor | None = None,
+            episodes: int | None = None, **_) -> list[Case]:  # fmt: skip
+    """Training-style catch-up episodes from a seeded sampler: the directive joins two random pieces of the
+    clips (each turned to a random heading, the second starting where the first ends), and the humanoid starts
+    from a random frame of any clip, or (half the time, when a bank is given) a fallen pose, at the directive's
+    start under a random heading. The first CATCHUP_SKIP frames and CATCHUP_SKIP / 2 after the switch are left
+    out of the metrics."""
+    half = max_frames // 2
+    if half < CATCHUP_SKIP:
+        raise ValueError(f"catchup needs --max-frames of at least {2 * CATCHUP_SKIP}, got {max_frames}")
+    sampler = EpisodeSampler(mplus_from_dataset(dataset, pairs=0), 2 * half, (half, half),
+                             0.5 if fallen is not None else 0.0, fallen, MaskSampler({"full": 1.0}, p_joint=0.0),
+                             seed=seed)  # fmt: skip
+    count = episodes or len(dataset.motions)
+    batch = sampler.sample(count)
+    skip = [slice(0, CATCHUP_SKIP), slice(half, half + CATCHUP_SKIP // 2)]
     cases = []
-    for i, m in enumerate(dataset.motions):
-        frames = _frames(m, max_frames)
-        if frames.shape[0] <= CATCHUP_SKIP + 10:
-            continue
-        use_fallen = fallen is not None and rng.random() < 0.5
-        if use_fallen:
-            init = fallen[int(rng.integers(fallen.shape[0]))]
-        else:
-            others = [j for j in range(len(dataset.motions)) if j != i] or [i]
-            other = dataset.motions[others[int(rng.integers(len(others)))]]
-            init = other.frames[int(rng.integers(other.num_frames))]
-        angle = torch.tensor([rng.uniform(0, 2 * math.pi)], dtype=torch.float32)
-        init = yaw_frames(init[None], angle, init[None, _ROOT_XY], frames[:1, _ROOT_XY])[0]
-        setting = "fallen" if use_fallen else "out_of_sync"
-        cases.append(Case("catchup", setting, m.name, _episode(frames, preset_mask("full"), init, use_fallen),
-                          skip=CATCHUP_SKIP))  # fmt: skip
+    for i in range(count):
+        one = EpisodeBatch(batch.init[i : i + 1], batch.directive[i : i + 1], batch.mask[i : i + 1],
+                           batch.preset[i : i + 1], batch.fallen[i : i + 1])  # fmt: skip
+        setting = "fallen" if bool(batch.fallen[i]) else "out_of_sync"
+        cases.append(Case("catchup", setting, f"catchup_{i}", one, skip=skip))
     return cases
 
 

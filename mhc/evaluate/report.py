@@ -39,8 +39,7 @@ def run_cases(policy, cases: list, horizon: int, workers: int = 1, batch: int = 
             recordings = record(policy, _stack([cases[i].episode for i in chunk]), horizon, workers, progress)
             for i, rec in zip(chunk, recordings, strict=True):
                 case = cases[i]
-                skip = slice(0, case.skip) if case.skip else None
-                m = clip_metrics(rec.sim, rec.ref, rec.mask, skip)
+                m = clip_metrics(rec.sim, rec.ref, rec.mask, case.skip)
                 if case.protocol == "catchup":  # looser rule: fewer than 25 % failed frames
                     m.success["paper"] = m.failed_fraction < CATCHUP_FAILED
                     m.success["floor"] = m.failed_fraction * m.frames < max(CATCHUP_FAILED * m.frames, 10)

@@ -31,7 +31,7 @@ class RunningNorm(nn.Module):
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         """Fold a batch (B, size) into the statistics."""
-        x = x.reshape(-1, self.mean.shape[0]).double()
+        x = x.reshape(-1, self.mean.shape[0]).to(self.mean.device, torch.float64)
         n = x.shape[0]
         if n == 0:
             return
@@ -91,8 +91,8 @@ class Controller(nn.Module):
         return (-0.5 * z**2 - self.log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
 
     def sample(self, mean: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
-        return mean + math.exp(self.log_std) * noise
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)  # drawn on the CPU: the same on any device
+        return mean + math.exp(self.log_std) * noise.to(mean.device)
 
 
 class Critic(nn.Module):

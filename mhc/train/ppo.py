@@ -53,11 +53,12 @@ def ppo_update(controller: Controller, critic: Critic, norm: RunningNorm, optimi
                rollout: Rollout, advantages: torch.Tensor, returns: torch.Tensor, config, generator: torch.Generator,
                autocast: bool = False) -> dict:  # fmt: skip
     """Epochs of minibatch steps of the clipped surrogate + value loss + action-bound loss; mean statistics."""
-    obs = norm(rollout.obs.flatten(0, 1))
-    flat = lambda x: x.flatten(0, 1)
+    device = norm.mean.device
+    obs = norm(rollout.obs.flatten(0, 1).to(device))
+    flat = lambda x: x.flatten(0, 1).to(device)
     actions, old_logp, adv, ret, weight = (flat(x) for x in (rollout.actions, rollout.log_probs, advantages,
                                                             returns, rollout.weight))  # fmt: skip
-    keep = torch.nonzero(weight > 0).squeeze(1)
+    keep = torch.nonzero(weight > 0).squeeze(1).cpu()
     size = keep.shape[0]
     stats = {"policy_loss": 0.0, "value_loss": 0.0, "bound_loss": 0.0, "clip_fraction": 0.0, "kl": 0.0}
     steps = 0
@@ -65,7 +66,7 @@ def ppo_update(controller: Controller, critic: Critic, norm: RunningNorm, optimi
         order = keep[torch.randperm(size, generator=generator)]
         for start in range(0, size, config.minibatch):
             idx = order[start : start + config.minibatch]
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=autocast):
                 mean = controller(obs[idx])
                 value = critic(obs[idx])
             mean, value = mean.float(), value.float()

@@ -92,8 +92,10 @@ class Trainer:
             torch.set_num_threads(config.run.threads)
         self.dataset = load_training_dataset(config.data)
         self._build_env()
-        self.controller, self.critic, self.obs_norm, self.disc = build_models(config, self.env.observation_size)
-        self.disc_norm = RunningNorm(POSE_SIZE)
+        self.device = _pick_device(config.run.device)
+        models = build_models(config, self.env.observation_size)
+        self.controller, self.critic, self.obs_norm, self.disc = (m.to(self.device) for m in models)
+        self.disc_norm = RunningNorm(POSE_SIZE).to(self.device)
         self.demo = DemoWindows(self.dataset, config.amp.window)
         self.disc_norm.update(self.demo.features)  # fixed statistics of the dataset's poses
         self.optimizer = torch.optim.Adam([*self.controller.parameters(), *self.critic.parameters()], lr=config.ppo.lr)
@@ -181,7 +183,7 @@ class Trainer:
         if c.amp.clamp_reward:  # measured: unclamped, episodes on the walk fell from 24 to 9 steps in 128k samples
             rollout.rewards.clamp_(min=0.0)
         with torch.no_grad():
-            last_value = self.critic(self.obs_norm(self.obs))
+            last_value = self.critic(self.obs_norm(self.obs.to(self.device))).cpu()
         advantages, returns = compute_gae(rollout, last_value, c.ppo.gamma, c.ppo.lam)
         ppo_stats = ppo_update(self.controller, self.critic, self.obs_norm, self.optimizer, rollout, advantages,
                                returns, c.ppo, self.generator, autocast=c.ppo.bf16)  # fmt: skip
@@ -207,11 +209,13 @@ class Trainer:
         ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
         obs = self.obs
         for t in range(steps):
-            normed = self.obs_norm(obs)
+            normed = self.obs_norm(obs.to(self.device))
             mean = self.controller(normed)
             action = self.controller.sample(mean, self.generator)
-            rollout.obs[t], rollout.actions[t] = obs, action
-            rollout.log_probs[t], rollout.values[t] = self.controller.log_prob(mean, action), self.critic(normed)
+            rollout.obs[t], rollout.actions[t] = obs, action.cpu()
+            rollout.log_probs[t] = self.controller.log_prob(mean, action).cpu()
+            rollout.values[t] = self.critic(normed).cpu()
+            action = action.cpu()
             obs, _, done, info = env.step(action)
             windows[t] = self.history.push(info["final_obs"][:, :POSE_SIZE])
             tracking[t], energy[t] = info["tracking"], info["energy"]
@@ -219,7 +223,7 @@ class Trainer:
             rollout.weight[t] = (~info["invalid"]).float()
             timeout = info["timeout"]
             if timeout.any():
-                rollout.bootstrap[t, timeout] = self.critic(self.obs_norm(info["final_obs"][timeout]))
+                rollout.bootstrap[t, timeout] = self.critic(self.obs_norm(info["final_obs"][timeout].to(self.device))).cpu()
             for k in REWARD_TERMS:
                 sums[k] += float(info[k].mean())
             self._count_episodes(done, info, tracking[t], ended)
@@ -247,6 +251,8 @@ class Trainer:
             self.episodes.lengths[done] = 0.0
 
     def _normalise_windows(self, windows: torch.Tensor) -> torch.Tensor:
+        """Windows on the learner's device, each frame normalised with the dataset's pose statistics."""
+        windows = windows.to(self.device)
         shape = windows.shape
         return self.disc_norm(windows.reshape(*shape[:-1], -1, POSE_SIZE)).reshape(shape)
 
@@ -255,7 +261,7 @@ class Trainer:
         c = self.config.amp
         with torch.no_grad():
             logits = self.disc(self._normalise_windows(windows.flatten(0, 1)))
-            style = style_reward(logits).reshape(windows.shape[:2])
+            style = style_reward(logits).reshape(windows.shape[:2]).cpu()
         fresh = windows[valid]
         stats: dict = {}
         for _ in range(c.steps if fresh.shape[0] else 0):
@@ -326,6 +332,15 @@ class Trainer:
     def close(self) -> None:
         self.logger.close()
         self.env.close()
+
+
+def _pick_device(name: str) -> torch.device:
+    """The learner's device: the networks run there; physics and env logic stay on CPU workers."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("run.device is cuda, but torch sees no CUDA device")
+    return torch.device(name)
 
 
 def _merge_for_resume(saved: TrainConfig, given: TrainConfig, where: Path) -> TrainConfig:

@@ -48,3 +48,20 @@ def test_a_humanoid_holding_still_fails_the_walk(deepmimic_dataset):
     m = clip_metrics(rec.sim, rec.ref, rec.mask)
     assert rec.sim.shape[0] == 150 and not m.success["paper"] and m.failed_fraction > 0.1
     assert torch.allclose(rec.sim[0], rec.ref[0], atol=1e-4)  # it starts on the reference
+
+
+def test_catchup_joins_two_pieces_and_starts_out_of_sync(deepmimic_dataset):
+    # lying frames of the getup clip stand in for a bank
+    fallen = deepmimic_dataset.get("humanoid3d_getup_faceup").frames[:5].clone()
+    cases = build_cases(["catchup"], deepmimic_dataset, max_frames=180, seed=3, fallen=fallen)
+    assert len(cases) == len(deepmimic_dataset.motions)
+    assert {c.setting for c in cases} == {"fallen", "out_of_sync"}
+    for c in cases:
+        d = c.episode.directive[0]
+        assert d.shape[0] == 180 and [s.start for s in c.skip] == [0, 90]
+        root = LAYOUT.view(d, "root_pos")
+        assert (root[90, :2] - root[89, :2]).norm() < 0.5  # the second piece starts where the first ended
+        start = LAYOUT.view(c.episode.init[0], "root_pos")
+        assert torch.allclose(start[:2], root[0, :2], atol=1e-4)  # placed at the directive's start
+    again = build_cases(["catchup"], deepmimic_dataset, max_frames=180, seed=3, fallen=fallen)
+    assert all(torch.equal(a.episode.init, b.episode.init) for a, b in zip(cases, again, strict=True))

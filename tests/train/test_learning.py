@@ -1,8 +1,13 @@
 """Evidence that the learner learns: ~100k samples on the embedded walk clip raise the deterministic tracking
-reward of the controller (mean action, fixed starts, no early termination) above the initial policy's.
+reward of the controller (mean action, 8 fixed starts, 90 frames, no early termination) above the initial
+policy's.
 
-Measured on the 2-core dev machine (seed 0): 0.046 before, 0.055 after 98 iterations (~2 min). The margin
-asserted, 0.005, is about half of that rise; the run is deterministic for a given torch build and thread count.
+The run isolates the PPO learner: tracking reward only (style weight 0; the discriminators still train), lr 1e-3,
+8 epochs. Measured on the 2-core dev machine, 98 iterations (~2.5 min): seed 0 0.046 -> 0.070 (frames before the
+root drops below 0.6 m: 19.5 -> 27.3); seed 1 0.046 -> 0.049 (19.8 -> 22.1), so the effect varies a lot with
+the seed, and the test fixes seed 0. With the default mix (style 0.5, lr 3e-4, 4 epochs)
+the same budget moved it by less than 0.001, so that setting cannot show learning in 3 minutes. The margin
+asserted, 0.01, is about 40 % of the seed-0 rise; the run is deterministic for a torch build and thread count.
 """
 
 from __future__ import annotations
@@ -22,8 +27,9 @@ from tests.conftest import REPO
 WALK_ONLY = {
     "data.clips": ["humanoid3d_walk"], "env.envs_per_worker": 32, "env.masks": False, "env.p_fallen": 0.0,
     "env.no_termination_fraction": 0.0, "model.encoder": [128], "model.policy": [128, 128],
-    "model.critic": [128, 128], "model.discriminator": [128], "ppo.rollout": 32, "ppo.epochs": 4,
-    "ppo.minibatch": 512, "amp.replay": 8192, "amp.batch": 256, "amp.steps": 2, "run.max_samples": 100_000,
+    "model.critic": [128, 128], "model.discriminator": [128], "ppo.rollout": 32, "ppo.epochs": 8, "ppo.lr": 1e-3,
+    "ppo.minibatch": 256, "amp.replay": 8192, "amp.batch": 256, "amp.steps": 2, "amp.style_weight": 0.0,
+    "amp.tracking_weight": 1.0, "run.max_samples": 100_000,
     "run.checkpoint_every": 10**6,
 }  # fmt: skip
 
@@ -63,4 +69,4 @@ def test_training_on_the_walk_raises_the_tracking_reward(tmp_path):
         after = _tracking(trainer, episodes)
     finally:
         trainer.close()
-    assert after > before + 0.005, f"tracking reward {before:.4f} -> {after:.4f}"
+    assert after > before + 0.01, f"tracking reward {before:.4f} -> {after:.4f}"
