@@ -13,7 +13,8 @@ import torch
 from mhc.convert.joystick import joystick_directive, parse_script, read_command_log
 from mhc.convert.keypoints import LEG_LENGTH
 from mhc.convert.text import text_directives
-from mhc.convert.video import monocular_directive, multiview_directive, read_landmarks, read_qca, run_mediapipe
+from mhc.convert.video import (assumed_intrinsics, camera_translation, monocular_directive, multiview_directive,
+                               read_landmarks, read_qca, run_mediapipe, triangulate)
 from mhc.convert.vr import vr_directive
 from mhc.directive import load_directive, save_directive
 from mhc.humanoid import spec
@@ -134,9 +135,34 @@ def test_multiview_triangulation_of_the_pose2sim_capture(tmp_path):
         multiview_directive(short, cameras)
 
 
-def test_monocular_video_gives_a_root_relative_directive_with_occlusions_masked(tmp_path):
+def test_monocular_root_translation_against_the_multiview_triangulation():
+    views = [read_landmarks(shared_file("video", "mediapipe", f"mediapipe_pose_pose2sim_singleperson_cam0{k}.npz"))
+             for k in range(1, 5)]  # fmt: skip
+    cameras = read_qca(shared_file("video", "pose2sim_singleperson_Calib.qca.txt"))
+    points, _, _ = triangulate(views, cameras)
+    truth = points[:, [23, 24]].mean(1)  # hip midpoint, world frame
+    lm, cam = views[0], cameras[0]
+    for K in (cam.K, assumed_intrinsics(lm.size)):
+        shift, ok = camera_translation(lm, K, lm.visibility >= 0.5)
+        world = (lm.world[:, [23, 24]].mean(1) + shift - cam.t) @ cam.R  # camera → world
+        error = np.linalg.norm(world - truth, axis=1)[ok]
+        assert ok.all() and error.mean() < 0.12  # measured 0.083 (calibrated K) and 0.072 m (assumed 60°)
+
+
+def test_monocular_video_gives_global_positions(tmp_path):
+    lm = read_landmarks(shared_file("video", "mediapipe", "mediapipe_pose_pose2sim_singleperson_cam01.npz"))
+    d = _round_trip(monocular_directive(lm), tmp_path)  # assumed intrinsics
+    given = LAYOUT.view(d.mask, "global_pos").any(-1)
+    assert given.any(0).all() and not LAYOUT.view(d.mask, "local_pos").any()
+    g = LAYOUT.view(d.values, "global_pos")
+    assert 1.2 < g[:, B("head"), 2][given[:, B("head")]].median() < 1.6
+    walked = float((g[-1, 0, :2] - g[0, 0, :2]).norm())
+    assert 0.5 < walked < 1.2  # the 4-view triangulation gives 0.74 m (before scaling to our legs, x1.10)
+
+
+def test_monocular_video_without_root_translation_is_root_relative(tmp_path):
     lm = read_landmarks(shared_file("video", "mediapipe", "mediapipe_pose_sports2d_demo.npz"))
-    d = _round_trip(monocular_directive(lm), tmp_path)
+    d = _round_trip(monocular_directive(lm, root_translation=False), tmp_path)
     assert not LAYOUT.view(d.mask, "global_pos").any()  # no root translation: no global positions
     given = LAYOUT.view(d.mask, "local_pos").any(-1)
     assert given.any(0).all() and not given.all()  # every body seen at some point, some masked some of the time
