@@ -8,11 +8,8 @@ it gives them, so sparse directives (keypoints, VR, joystick) start from a plaus
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pybullet as p
 import torch
@@ -23,7 +20,7 @@ from mhc.evaluate.metrics import body_errors, selected_bodies
 from mhc.humanoid import spec
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames, lowest_frame_height
-from mhc.render import VideoError, _camera_image, _overlay, _scene
+from mhc.render import atomic_video, camera_image, overlay_text, scene
 from mhc.rotations import yaw_quat
 
 
@@ -55,34 +52,20 @@ def directive_episode(directive: Directive) -> EpisodeBatch:
 def render_playback(sim: torch.Tensor, ref: torch.Tensor, mask: torch.Tensor, out: str | Path, fps: float,
                     title: str = "", width: int = 640, height: int = 480, progress=None) -> int:  # fmt: skip
     """MP4 of the simulated humanoid with the directive's selected bodies as green spheres; returns frames."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=".mp4", dir=out.parent)
-    os.close(fd)
     chosen = selected_bodies(mask)
     has_pos = LAYOUT.view(mask, "global_pos").any(-1) | LAYOUT.view(mask, "local_pos").any(-1)
     _, world = body_errors(sim, ref)
     error_mm = ((world * chosen).sum(-1) / chosen.sum(-1).clamp_min(1)) * 1000
-    try:
-        with _scene() as (client, humanoid):
-            spheres = _ghost_spheres(client)
-            writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
-            if not writer.isOpened():
-                raise VideoError(f"{out}: OpenCV cannot open an MP4 writer")
-            try:
-                for t in range(sim.shape[0]):
-                    _pose(humanoid, sim[t])
-                    _place_ghost(client, spheres, ref[t], chosen[t] & has_pos[t])
-                    image = _camera_image(client, LAYOUT.view(sim[t], "root_pos").numpy(), width, height)
-                    _overlay(image, f"{title}  {t / fps:5.2f} s  error {error_mm[t]:6.0f} mm")
-                    writer.write(image)
-                    if progress is not None:
-                        progress.update(1)
-            finally:
-                writer.release()
-        os.replace(tmp, out)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    with scene() as (client, humanoid), atomic_video(out, fps, width, height) as writer:
+        spheres = _ghost_spheres(client)
+        for t in range(sim.shape[0]):
+            _pose(humanoid, sim[t])
+            _place_ghost(client, spheres, ref[t], chosen[t] & has_pos[t])
+            image = camera_image(client, LAYOUT.view(sim[t], "root_pos").numpy(), width, height)
+            overlay_text(image, f"{title}  {t / fps:5.2f} s  error {error_mm[t]:6.0f} mm")
+            writer.write(image)
+            if progress is not None:
+                progress.update(1)
     return sim.shape[0]
 
 

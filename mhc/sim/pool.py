@@ -50,10 +50,13 @@ class _Buffers:
 def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> BulletWorld:
     """Run one command on the rows this world owns; returns the world (a new one after a restore)."""
     flags = buffers.arrays["reset_flag"][rows]
-    if command == "reset":
-        reset = buffers.state("reset", rows)
-        for i in np.flatnonzero(flags):
+    if command == "reset":  # only the reset rows change: read them alone, and they touch nothing yet
+        reset, which = buffers.state("reset", rows), np.flatnonzero(flags)
+        for i in which:
             world.reset(int(i), reset, int(i))
+        world.read_state(buffers.state("state", rows), which)
+        buffers.arrays["contacts"][rows][which] = False
+        return world
     elif command == "step":
         world.step(buffers.arrays["targets"][rows])
     elif command == "limp":

@@ -199,32 +199,39 @@ class BulletWorld:
                 col += 1
         self._position_width = col
 
-    def read_state(self, out: SimState | None = None) -> SimState:
-        """Every humanoid's state as numpy arrays (N, ...), written into `out` when given.
+    def read_state(self, out: SimState | None = None, indices: np.ndarray | None = None) -> SimState:
+        """Every humanoid's state (or only those in `indices`) as numpy arrays (N, ...), written into `out` when
+        given (other rows untouched).
 
         The PyBullet calls fill flat arrays; the conversions run once, vectorised over the humanoids."""
-        n, c = len(self.humanoids), self.client
-        out = out or empty_state(n)
-        base = np.empty((n, 13))
-        positions = np.empty((n, self._position_width))
-        for i, h in enumerate(self.humanoids):
-            base[i] = sum(p.getBasePositionAndOrientation(h.id, physicsClientId=c), ()) + sum(
+        c = self.client
+        rows = np.arange(len(self.humanoids)) if indices is None else np.asarray(indices)
+        out = out or empty_state(len(self.humanoids))
+        base = np.empty((len(rows), 13))
+        positions = np.empty((len(rows), self._position_width))
+        velocities = np.empty((len(rows), spec.NUM_DOFS))
+        for k, i in enumerate(rows):
+            h = self.humanoids[i]
+            base[k] = sum(p.getBasePositionAndOrientation(h.id, physicsClientId=c), ()) + sum(
                 p.getBaseVelocity(h.id, physicsClientId=c), ()
             )
             states = p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=c)
-            positions[i] = [x for s in states for x in s[0]]
-            out.dof_vel[i] = [x for s in states for x in s[1]]
+            positions[k] = [x for s in states for x in s[0]]
+            velocities[k] = [x for s in states for x in s[1]]
         quat, ang = base[:, 3:7], base[:, 10:13]
         com = _rotate(quat, self.humanoids[0].base_com)  # the base frame is the pelvis COM frame
-        out.root_pos[:] = base[:, 0:3] - com - self.offsets
-        out.root_quat[:] = quat
-        out.root_ang_vel[:] = ang
-        out.root_lin_vel[:] = base[:, 7:10] - np.cross(ang, com)  # of the pelvis frame
-        out.joint_quat[:, self._ball_bodies] = positions[:, self._ball_cols]
+        out.root_pos[rows] = base[:, 0:3] - com - self.offsets[rows]
+        out.root_quat[rows] = quat
+        out.root_ang_vel[rows] = ang
+        out.root_lin_vel[rows] = base[:, 7:10] - np.cross(ang, com)  # of the pelvis frame
+        out.dof_vel[rows] = velocities
+        joint_quat = out.joint_quat[rows]
+        joint_quat[:, self._ball_bodies] = positions[:, self._ball_cols]
         half = positions[:, self._hinge_cols] / 2.0
-        out.joint_quat[:, self._hinge_bodies] = 0.0
-        out.joint_quat[:, self._hinge_bodies, 1] = np.sin(half)
-        out.joint_quat[:, self._hinge_bodies, 3] = np.cos(half)
+        joint_quat[:, self._hinge_bodies] = 0.0
+        joint_quat[:, self._hinge_bodies, 1] = np.sin(half)
+        joint_quat[:, self._hinge_bodies, 3] = np.cos(half)
+        out.joint_quat[rows] = joint_quat
         return out
 
     def ground_contacts(self, out: np.ndarray | None = None) -> np.ndarray:
