@@ -43,7 +43,7 @@ def _play_one(policy, path: str, out: Path, size: tuple[int, int]) -> dict:
     motion = Motion(rec.sim, directive.fps, name=f"{name}_played", source=str(path))
     motion_path = out.with_name(f"{out.stem}_motion.npz")  # beside the video, never over the directive
     save_dataset(motion_path, Dataset([motion], [1.0]))
-    metrics = clip_metrics(rec.sim, rec.ref, rec.mask)
+    metrics = clip_metrics(rec.sim, rec.ref, rec.mask, complete_reference=False)
     return {"directive": path, "video": str(out), "motion": str(motion_path), **metrics.as_dict()}
 
 

@@ -51,17 +51,30 @@ class ClipMetrics:
                 "failed_fraction": self.failed_fraction, "frames": self.frames, "success": self.success}  # fmt: skip
 
 
-def body_errors(sim: torch.Tensor, ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-frame, per-body errors (T, J) in metres: root-relative and global."""
+def body_errors(sim: torch.Tensor, ref: torch.Tensor, given: torch.Tensor | None = None):
+    """Per-frame, per-body errors (T, J) in metres: root-relative and global.
+
+    `ref` is the full reference (evaluation) unless `given` (its mask) says which values it holds (playback of a
+    converted directive): then a body whose global position is not given is scored on its local position, and
+    root-relative errors are taken about the pelvis."""
     g_sim, g_ref = LAYOUT.view(sim, "global_pos"), LAYOUT.view(ref, "global_pos")
-    r_sim, r_ref = LAYOUT.view(sim, "root_pos")[..., None, :], LAYOUT.view(ref, "root_pos")[..., None, :]
-    return ((g_sim - r_sim) - (g_ref - r_ref)).norm(dim=-1), (g_sim - g_ref).norm(dim=-1)
+    if given is None:
+        r_sim, r_ref = LAYOUT.view(sim, "root_pos")[..., None, :], LAYOUT.view(ref, "root_pos")[..., None, :]
+        return ((g_sim - r_sim) - (g_ref - r_ref)).norm(dim=-1), (g_sim - g_ref).norm(dim=-1)
+    world = (g_sim - g_ref).norm(dim=-1)
+    relative = ((g_sim - g_sim[..., :1, :]) - (g_ref - g_ref[..., :1, :])).norm(dim=-1)
+    local = (LAYOUT.view(sim, "local_pos") - LAYOUT.view(ref, "local_pos")).norm(dim=-1)
+    has_global, has_local = LAYOUT.view(given, "global_pos").any(-1), LAYOUT.view(given, "local_pos").any(-1)
+    root_relative = torch.where(has_local, local, relative)
+    return root_relative, torch.where(has_global, world, root_relative)
 
 
-def clip_metrics(sim: torch.Tensor, ref: torch.Tensor, mask: torch.Tensor, skip: list[slice] = ()) -> ClipMetrics:
-    """Metrics of one clip; `skip` leaves out spans of frames (catch-up's transition windows)."""
+def clip_metrics(sim: torch.Tensor, ref: torch.Tensor, mask: torch.Tensor, skip: list[slice] = (),
+                 complete_reference: bool = True) -> ClipMetrics:  # fmt: skip
+    """Metrics of one clip; `skip` leaves out spans of frames (catch-up's transition windows);
+    complete_reference=False when ref holds only what the mask gives (see body_errors)."""
     mask = mask.expand(sim.shape[0], -1) if mask.ndim == 1 else mask
-    local, world = body_errors(sim.float(), ref.float())
+    local, world = body_errors(sim.float(), ref.float(), None if complete_reference else mask)
     bodies = selected_bodies(mask).float()
     keep = torch.ones(sim.shape[0], dtype=torch.bool)
     for span in skip:

@@ -54,13 +54,14 @@ def render_playback(sim: torch.Tensor, ref: torch.Tensor, mask: torch.Tensor, ou
     """MP4 of the simulated humanoid with the directive's selected bodies as green spheres; returns frames."""
     chosen = selected_bodies(mask)
     has_pos = LAYOUT.view(mask, "global_pos").any(-1) | LAYOUT.view(mask, "local_pos").any(-1)
-    _, world = body_errors(sim, ref)
+    ghost = ghost_positions(sim, ref, mask)
+    _, world = body_errors(sim, ref, mask)  # a directive file holds only what its mask gives
     error_mm = ((world * chosen).sum(-1) / chosen.sum(-1).clamp_min(1)) * 1000
     with scene() as (client, humanoid), atomic_video(out, fps, width, height) as writer:
         spheres = _ghost_spheres(client)
         for t in range(sim.shape[0]):
             _pose(humanoid, sim[t])
-            _place_ghost(client, spheres, ref[t], chosen[t] & has_pos[t])
+            _place_ghost(client, spheres, ghost[t], chosen[t] & has_pos[t])
             image = camera_image(client, LAYOUT.view(sim[t], "root_pos").numpy(), width, height)
             overlay_text(image, f"{title}  {t / fps:5.2f} s  error {error_mm[t]:6.0f} mm")
             writer.write(image)
@@ -82,8 +83,24 @@ def _ghost_spheres(client: int) -> list[int]:
     return [p.createMultiBody(0, -1, shape, [0, 0, -10], physicsClientId=client) for _ in range(spec.NUM_BODIES)]
 
 
-def _place_ghost(client: int, spheres: list[int], frame: torch.Tensor, show: torch.Tensor) -> None:
-    positions = LAYOUT.view(frame, "global_pos").numpy()
+def ghost_positions(sim: torch.Tensor, ref: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(T, J, 3) where to draw the directive's bodies: its global positions where it gives them; else its
+    root-relative ones placed on the simulated root (the directive's height and heading where given)."""
+    root = LAYOUT.view(sim, "root_pos").clone()
+    given_height = LAYOUT.view(mask, "root_pos")[:, 2]
+    root[:, 2] = torch.where(given_height, LAYOUT.view(ref, "root_pos")[:, 2], root[:, 2])
+    heading = torch.where(LAYOUT.view(mask, "root_heading").all(-1, keepdim=True), LAYOUT.view(ref, "root_heading"),
+                          LAYOUT.view(sim, "root_heading"))  # fmt: skip
+    c, s = heading[:, None, 0], heading[:, None, 1]
+    local = LAYOUT.view(ref, "local_pos")
+    placed = torch.stack((c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1], local[..., 2]),
+                         -1) + root[:, None]  # fmt: skip
+    use_global = LAYOUT.view(mask, "global_pos").any(-1, keepdim=True)
+    return torch.where(use_global, LAYOUT.view(ref, "global_pos"), placed)
+
+
+def _place_ghost(client: int, spheres: list[int], positions: torch.Tensor, show: torch.Tensor) -> None:
+    positions = positions.numpy()
     for body, sphere in enumerate(spheres):
         where = positions[body] if bool(show[body]) else np.array([0.0, 0.0, -10.0])  # hidden below the floor
         p.resetBasePositionAndOrientation(sphere, where.tolist(), [0, 0, 0, 1], physicsClientId=client)

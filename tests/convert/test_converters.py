@@ -217,3 +217,24 @@ def test_live_mediapipe_when_installed():
     saved = read_landmarks(shared_file("video", "mediapipe", "mediapipe_pose_pose2sim_singleperson_cam01.npz"))
     assert lm.world.shape == saved.world.shape
     assert np.median(np.abs(lm.world - saved.world)) < 0.02
+
+
+def test_every_converter_output_plays(deepmimic_dataset):
+    from mhc.directive import Directive
+    from mhc.evaluate.harness import ZeroPolicy, record
+    from mhc.evaluate.playback import directive_episode
+
+    video = shared_file("video", "mediapipe", "mediapipe_pose_pose2sim_singleperson_cam01.npz")
+    directives = [
+        text_directives(shared_file("text2motion", "mdm_results_crosses_arms.npy"))[0],
+        vr_directive(shared_file("vr", "aframe_vive_tracked-recording.json")),
+        joystick_directive(parse_script("walk 1s; turn left 45"), "j", {}),
+        monocular_directive(read_landmarks(video)),
+        monocular_directive(read_landmarks(video), root_translation=False),
+    ]
+    for d in directives:
+        short = Directive(d.values[:40], d.mask[:40], d.fps, d.modality, d.name)
+        episode = directive_episode(short)
+        rec = record(ZeroPolicy(), episode)[0]
+        assert rec.sim.shape == (40, LAYOUT.size) and torch.isfinite(rec.sim).all()
+        assert LAYOUT.view(episode.init[0], "root_pos")[2] > 0.5  # a standing start, even for sparse directives

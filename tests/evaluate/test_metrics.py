@@ -65,3 +65,23 @@ def test_catchup_joins_two_pieces_and_starts_out_of_sync(deepmimic_dataset):
         assert torch.allclose(start[:2], root[0, :2], atol=1e-4)  # placed at the directive's start
     again = build_cases(["catchup"], deepmimic_dataset, max_frames=180, seed=3, fallen=fallen)
     assert all(torch.equal(a.episode.init, b.episode.init) for a, b in zip(cases, again, strict=True))
+
+
+def test_the_ghost_of_a_root_relative_directive_sits_on_the_reference(deepmimic_dataset):
+    from mhc.evaluate.playback import ghost_positions
+
+    frames = deepmimic_dataset.get("humanoid3d_run").frames[:10]
+    mask = preset_mask("proprio_fk").expand(10, -1)  # local positions, root height and heading given
+    ghost = ghost_positions(frames, frames, mask)  # the humanoid exactly on the reference
+    assert torch.allclose(ghost, LAYOUT.view(frames, "global_pos"), atol=1e-4)
+
+
+def test_errors_against_a_directive_file_use_only_what_it_gives(deepmimic_dataset):
+    ref = deepmimic_dataset.get("humanoid3d_walk").frames[:20]
+    mask = preset_mask("proprio_fk").expand(20, -1)
+    stored = torch.where(mask, ref, torch.zeros(()))  # what a directive file keeps
+    sim = ref.clone()
+    m = clip_metrics(sim, stored, mask, complete_reference=False)
+    assert m.mpjpe_mm < 1e-3 and m.global_mpjpe_mm < 1e-3 and m.success["paper"]
+    wrong = clip_metrics(sim, stored, mask)  # read as a complete reference, the zeros count as errors
+    assert wrong.global_mpjpe_mm > 500
