@@ -35,7 +35,7 @@ demo: $(STAMP)
 	$(BIN)/mhc directive $(OUT)/deepmimic.npz --clip humanoid3d_walk --mask keypoints -o $(OUT)/walk_keypoints.npz
 	$(BIN)/mhc play $(OUT)/smoke $(OUT)/walk_keypoints.npz -o $(OUT)/walk_keypoints_played.mp4
 	$(BIN)/mhc evaluate $(OUT)/smoke --dataset $(OUT)/deepmimic.npz --clip humanoid3d_walk --clip humanoid3d_run \
-		--clip humanoid3d_punch --max-frames 90 -o $(OUT)/report
+		--clip humanoid3d_punch --max-frames 150 -o $(OUT)/report
 	@echo "demo: dataset $(OUT)/deepmimic.npz, M+ $(OUT)/mplus.npz, videos $(OUT)/humanoid3d_walk.mp4 $(OUT)/walk_punch.mp4,"
 	@echo "      smoke run $(OUT)/smoke (curves in plots/), playback $(OUT)/walk_keypoints_played.mp4, report $(OUT)/report/report.md"
 

@@ -13,8 +13,16 @@ import torch
 from mhc.convert.joystick import joystick_directive, parse_script, read_command_log
 from mhc.convert.keypoints import LEG_LENGTH
 from mhc.convert.text import text_directives
-from mhc.convert.video import (assumed_intrinsics, camera_translation, monocular_directive, multiview_directive,
-                               read_landmarks, read_qca, run_mediapipe, triangulate)
+from mhc.convert.video import (
+    assumed_intrinsics,
+    camera_translation,
+    monocular_directive,
+    multiview_directive,
+    read_landmarks,
+    read_qca,
+    run_mediapipe,
+    triangulate,
+)
 from mhc.convert.vr import vr_directive
 from mhc.directive import load_directive, save_directive
 from mhc.humanoid import spec
