@@ -73,6 +73,11 @@ class EpisodeSampler:
         self.weights = np.asarray(mplus.index.weight, dtype=np.float64) / np.sum(mplus.index.weight)
         self._xy_cache: dict[int, tuple] = {}
 
+    def reseed(self, seed: int) -> None:
+        """Restart the sampler's random streams from a seed."""
+        self.generator.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+
     def state_dict(self) -> dict:
         """The sampler's random state (for exact resume)."""
         return {"torch": self.generator.get_state(), "numpy": self.rng.bit_generator.state}
