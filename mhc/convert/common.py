@@ -15,7 +15,7 @@ from mhc.directive import Directive
 from mhc.humanoid import spec
 from mhc.layout import LAYOUT
 from mhc.motion import TARGET_FPS, compute_frames, lowest_frame_height
-from mhc.rotations import quat_to_rot6d
+from mhc.rotations import quat_slerp
 
 Y_UP_FACING_Z = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 Y_UP_FACING_NEG_Z = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -42,8 +42,7 @@ def resample_linear(times: np.ndarray, values: np.ndarray, new_times: np.ndarray
                     valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """values (T, ...) at times → new_times, linear; valid (T, ...) bool per value: an output value is valid when
     both input samples it is made from are."""
-    idx = np.clip(np.searchsorted(times, new_times, side="right") - 1, 0, len(times) - 2)
-    w = ((new_times - times[idx]) / (times[idx + 1] - times[idx])).clip(0.0, 1.0)
+    idx, w = _bracket(times, new_times)
     w = w.reshape(-1, *([1] * (values.ndim - 1)))
     out = values[idx] * (1 - w) + values[idx + 1] * w
     if valid is None:
@@ -51,14 +50,17 @@ def resample_linear(times: np.ndarray, values: np.ndarray, new_times: np.ndarray
     return out, valid[idx] & valid[idx + 1]
 
 
-def resample_quat(times: np.ndarray, quats: np.ndarray, new_times: np.ndarray) -> np.ndarray:
-    """xyzw quaternions (T, K, 4) → new_times: normalised lerp on the shorter arc (samples are close in time)."""
+def _bracket(times: np.ndarray, new_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each new time, the input sample before it and the fraction (0..1) of the way to the next one."""
     idx = np.clip(np.searchsorted(times, new_times, side="right") - 1, 0, len(times) - 2)
-    w = ((new_times - times[idx]) / (times[idx + 1] - times[idx])).clip(0.0, 1.0)[:, None, None]
-    a, b = quats[idx], quats[idx + 1]
-    b = np.where((a * b).sum(-1, keepdims=True) < 0, -b, b)
-    q = a * (1 - w) + b * w
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return idx, ((new_times - times[idx]) / (times[idx + 1] - times[idx])).clip(0.0, 1.0)
+
+
+def resample_quat(times: np.ndarray, quats: np.ndarray, new_times: np.ndarray) -> np.ndarray:
+    """xyzw quaternions (T, K, 4) → new_times, by slerp (the project's quat_slerp)."""
+    idx, w = _bracket(times, new_times)
+    a, b = torch.from_numpy(quats[idx]), torch.from_numpy(quats[idx + 1])
+    return quat_slerp(a, b, torch.from_numpy(w)[:, None].expand(a.shape[:-1])).numpy()
 
 
 def smooth(values: np.ndarray, valid: np.ndarray, sigma_frames: float) -> np.ndarray:
@@ -95,16 +97,3 @@ def directive_from_channels(channels: dict[str, tuple[np.ndarray, np.ndarray]], 
         values[:, c.slice] = torch.from_numpy(np.where(given, v, 0.0)).float()
         mask[:, c.slice] = torch.from_numpy(given.copy())
     return Directive(values, mask, fps=fps, modality=modality, name=name, provenance=provenance)
-
-
-def rot6d_from_matrices(rot: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) → (..., 6), the first two columns."""
-    return np.concatenate((rot[..., :, 0], rot[..., :, 1]), axis=-1)
-
-
-def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 4) xyzw → (..., 3, 3)."""
-    t = torch.from_numpy(np.asarray(q, dtype=np.float64))
-    six = quat_to_rot6d(t).numpy()
-    a, b = six[..., :3], six[..., 3:]
-    return np.stack((a, b, np.cross(a, b)), axis=-1)

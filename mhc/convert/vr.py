@@ -17,35 +17,34 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import warnings
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from mhc.convert.common import (Y_UP_FACING_NEG_Z, directive_from_channels, quat_xyzw_to_matrix, resample_linear,
-                                resample_quat, resample_times, rot6d_from_matrices)  # fmt: skip
+from mhc.convert.common import (
+    Y_UP_FACING_NEG_Z,
+    directive_from_channels,
+    resample_linear,
+    resample_quat,
+    resample_times,
+)
 from mhc.directive import Directive
 from mhc.humanoid import spec
+from mhc.rotations import matrix_to_rot6d, quat_from_axis_angle, quat_mul, quat_to_matrix
 
 HEADSET_FROM_NECK = np.array([0.0, 0.11, -0.09])  # OpenXR headset frame: up 11 cm, forward (-z) 9 cm
 GRIP_FROM_WRIST = np.array([0.0, 0.0, -0.08])  # OpenXR controller frame: forward 8 cm
 DEVICES = {"head": "head", "left": "left_hand", "right": "right_hand"}
 
 
-def _euler_yxz_deg_to_quat(x: float, y: float, z: float) -> np.ndarray:
-    """three.js Euler order 'YXZ' (R = Ry · Rx · Rz), degrees → xyzw."""
-    hx, hy, hz = (math.radians(v) / 2 for v in (x, y, z))
-    qx, qy, qz = (np.array([math.sin(hx), 0, 0, math.cos(hx)]), np.array([0, math.sin(hy), 0, math.cos(hy)]),
-                  np.array([0, 0, math.sin(hz), math.cos(hz)]))  # fmt: skip
-    return _qmul(_qmul(qy, qx), qz)
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])  # fmt: skip
+def _euler_yxz_deg_to_quat(degrees: np.ndarray) -> np.ndarray:
+    """three.js Euler angles (T, 3) in degrees, order 'YXZ' (R = Ry · Rx · Rz) → xyzw (T, 4)."""
+    angles = torch.from_numpy(np.radians(np.asarray(degrees, dtype=np.float64)))
+    x, y, z = (quat_from_axis_angle(torch.eye(3, dtype=angles.dtype)[k].expand(len(angles), 3), angles[:, k])
+               for k in range(3))  # fmt: skip
+    return quat_mul(quat_mul(y, x), z).numpy()
 
 
 def read_aframe(path: Path) -> dict[str, dict]:
@@ -53,7 +52,7 @@ def read_aframe(path: Path) -> dict[str, dict]:
     devices = {}
     if "camera" in data:
         devices["head"] = data["camera"]
-    for key, value in data.items():
+    for value in data.values():
         hand = value.get("gamepad", {}).get("hand") if isinstance(value, dict) else None
         if hand in ("left", "right"):
             devices[hand] = value
@@ -64,7 +63,7 @@ def read_aframe(path: Path) -> dict[str, dict]:
             continue
         t = np.array([p["timestamp"] for p in poses]) / 1000.0
         pos = np.array([[p["position"][k] for k in "xyz"] for p in poses])
-        quat = np.stack([_euler_yxz_deg_to_quat(*(p["rotation"][k] for k in "xyz")) for p in poses])
+        quat = _euler_yxz_deg_to_quat([[p["rotation"][k] for k in "xyz"] for p in poses])
         out[device] = {"t": t, "position": pos, "orientation": quat}
     return out
 
@@ -143,12 +142,12 @@ def vr_directive(path: str | Path) -> Directive:
         t, p, q = t[ok], track["position"][ok], track["orientation"][ok]
         p30, _ = resample_linear(t, p, times)
         q30 = resample_quat(t, q[:, None], times)[:, 0]
-        rot_xr = quat_xyzw_to_matrix(q30)
+        rot_xr = quat_to_matrix(torch.from_numpy(q30)).numpy()
         offset = HEADSET_FROM_NECK if device == "head" else GRIP_FROM_WRIST
         body_xr = p30 - np.einsum("tij,j->ti", rot_xr, offset)
         b = spec.body_index(DEVICES[device])
         pos[:, b] = body_xr @ axes.T
-        rot[:, b] = rot6d_from_matrices(axes @ rot_xr @ axes.T)
+        rot[:, b] = matrix_to_rot6d(torch.from_numpy(axes @ rot_xr @ axes.T)).numpy()
         given[:, b] = (times >= t[0]) & (times <= t[-1])
     devices = sorted(tracks)
     provenance = {"source": str(path), "format": kind, "devices": devices,
