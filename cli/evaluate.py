@@ -47,7 +47,7 @@ def run(args) -> int:
 
     start = time.perf_counter()
     try:
-        controller = ControllerPolicy(args.checkpoint)
+        controller = ControllerPolicy.from_checkpoint(args.checkpoint)
         dataset = load_training_dataset(DataConfig(dataset=args.dataset, clips=args.clip))
         bank = args.fallen_bank
         run_bank = Path(args.checkpoint).parent / "fallen.npz" if Path(args.checkpoint).is_file() else \

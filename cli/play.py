@@ -52,7 +52,7 @@ def run(args) -> int:
 
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
-        policy = ControllerPolicy(args.checkpoint)
+        policy = ControllerPolicy.from_checkpoint(args.checkpoint)
     except (ValueError, OSError) as exc:
         return fail(str(exc))
     out = Path(args.out)

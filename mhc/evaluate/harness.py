@@ -17,31 +17,37 @@ from mhc.episodes import EpisodeBatch, FixedEpisodes
 from mhc.layout import LAYOUT
 from mhc.train.checkpoint import load_checkpoint
 from mhc.train.config import config_from_dict
-from mhc.train.networks import Controller, RunningNorm
+from mhc.train.networks import Controller, RunningNorm, build_controller
 
 _FAR = 1e3  # m: where a blown-up humanoid is recorded
 
 
 class ControllerPolicy:
-    """A checkpoint's controller, acting with its mean (no exploration noise)."""
+    """A controller with its observation normaliser, acting with its mean (no exploration noise)."""
 
-    def __init__(self, checkpoint: str):
+    name = "controller"
+
+    def __init__(self, controller: Controller, norm: RunningNorm, horizon: int):
+        self.controller, self.norm, self.horizon = controller, norm, horizon
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: str) -> ControllerPolicy:
+        """The controller of a checkpoint file or run folder, on the CPU."""
         payload = load_checkpoint(checkpoint)
-        self.config = config_from_dict(payload["config"], str(checkpoint))
-        m = self.config.model
-        self.controller = Controller(int(payload["obs_size"]), m.encoder, m.policy, m.log_std)
-        self.norm = RunningNorm(int(payload["obs_size"]))
+        config = config_from_dict(payload["config"], str(checkpoint))
+        obs_size = int(payload["obs_size"])
+        policy = cls(build_controller(config.model, obs_size), RunningNorm(obs_size), config.env.horizon)
         try:
-            self.controller.load_state_dict(payload["controller"])
-            self.norm.load_state_dict(payload["obs_norm"])
+            policy.controller.load_state_dict(payload["controller"])
+            policy.norm.load_state_dict(payload["obs_norm"])
         except RuntimeError as exc:
             raise ValueError(f"{checkpoint}: controller weights do not fit its config ({str(exc)[:200]})") from None
-        self.horizon = self.config.env.horizon
-        self.name = "controller"
+        return policy
 
     @torch.no_grad()
     def __call__(self, obs: torch.Tensor, env: HumanoidVecEnv) -> torch.Tensor:
-        return self.controller(self.norm(obs)).clamp(-1.0, 1.0)
+        device = self.norm.mean.device
+        return self.controller(self.norm(obs.to(device))).clamp(-1.0, 1.0).cpu()
 
 
 class ZeroPolicy:

@@ -95,6 +95,11 @@ class Controller(nn.Module):
         return mean + math.exp(self.log_std) * noise.to(mean.device)
 
 
+def build_controller(model, obs_size: int) -> Controller:
+    """The controller of a config's model section (what training and playback both build)."""
+    return Controller(obs_size, model.encoder, model.policy, model.log_std)
+
+
 class Critic(nn.Module):
     """The value function V(s) (B,)."""
 

@@ -30,7 +30,7 @@ from mhc.train.amp import DemoWindows, PartDiscriminators, ReplayBuffer, WindowH
 from mhc.train.checkpoint import load_checkpoint, save_checkpoint
 from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
 from mhc.train.logger import TrainLogger
-from mhc.train.networks import Controller, Critic, RunningNorm
+from mhc.train.networks import Critic, RunningNorm, build_controller
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 CHECKPOINT = "checkpoint.pt"
@@ -55,7 +55,7 @@ def load_training_dataset(data) -> Dataset:
 def build_models(config: TrainConfig, obs_size: int):
     """Controller, critic, observation normaliser and discriminators of a config."""
     m = config.model
-    controller = Controller(obs_size, m.encoder, m.policy, m.log_std)
+    controller = build_controller(m, obs_size)
     critic = Critic(obs_size, m.encoder, m.critic)
     return controller, critic, RunningNorm(obs_size), PartDiscriminators(config.amp.window, m.discriminator,
                                                                           m.separate_discriminators)  # fmt: skip

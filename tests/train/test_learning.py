@@ -17,7 +17,7 @@ import torch
 
 from mhc.augment import loop_to_length
 from mhc.episodes import EpisodeBatch
-from mhc.evaluate.harness import record
+from mhc.evaluate.harness import ControllerPolicy, record
 from mhc.masks import preset_mask
 from mhc.rewards import compute_tracking_reward
 from mhc.train.config import load_config
@@ -34,15 +34,6 @@ WALK_ONLY = {
 }  # fmt: skip
 
 
-class _MeanAction:
-    def __init__(self, trainer):
-        self.trainer = trainer
-
-    @torch.no_grad()
-    def __call__(self, obs, env):
-        return self.trainer.controller(self.trainer.obs_norm(obs)).clamp(-1.0, 1.0)
-
-
 def _walk_episodes(trainer, length: int = 90) -> EpisodeBatch:
     frames = loop_to_length(trainer.dataset.motions[0], 200).frames
     starts = range(0, 80, 10)
@@ -53,7 +44,8 @@ def _walk_episodes(trainer, length: int = 90) -> EpisodeBatch:
 
 
 def _tracking(trainer, episodes) -> float:
-    recordings = record(_MeanAction(trainer), episodes, trainer.config.env.horizon)
+    policy = ControllerPolicy(trainer.controller, trainer.obs_norm, trainer.config.env.horizon)
+    recordings = record(policy, episodes, policy.horizon)
     scores = [compute_tracking_reward(r.sim, r.ref, r.mask.expand(r.sim.shape[0], -1)).total.mean() for r in recordings]
     return float(torch.stack(scores).mean())
 
