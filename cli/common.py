@@ -73,6 +73,22 @@ def output_paths(out, motions: list, suffix: str) -> list:
     return [out / f"{m.name.replace('|', '+')}{suffix}" for m in motions]
 
 
+def run_each(items: list[tuple[str, object]], job, desc: str, unit: str = "file",
+             catch: tuple = (ValueError, OSError)) -> tuple[list[tuple[str, object]], dict[str, str]]:  # fmt: skip
+    """job(item) for every (name, item), with a progress bar; an input that fails gets one error line naming it and
+    is skipped. Returns [(name, result)] of those that went through and {name: error} of those that did not."""
+    done, errors = [], {}
+    with progress(len(items), desc, unit=unit) as bar:
+        for name, item in items:
+            try:
+                done.append((name, job(item)))
+            except catch as exc:
+                errors[name] = str(exc)
+                fail(str(exc) if str(exc).startswith(str(name)) else f"{name}: {exc}")
+            bar.update(1)
+    return done, errors
+
+
 def write_directives_batch(jobs: list[tuple[str, object]], out, as_json: bool, unit: str = "file") -> int:
     """Run converter jobs [(input name, () -> [Directive])], write each directive under `out` (a file for one
     directive, else a folder: <name>.npz), report per-input errors, print the summary; returns the exit code
@@ -80,23 +96,21 @@ def write_directives_batch(jobs: list[tuple[str, object]], out, as_json: bool, u
     from mhc.directive import save_directive
 
     out = Path(out)
-    written, errors = [], {}
-    with progress(len(jobs), "converting", unit=unit) as bar:
-        for source, job in jobs:
-            try:
-                directives = job()
-                if out.suffix and (len(jobs) > 1 or len(directives) > 1):
-                    raise ValueError(f"{out}: several directives need a folder for -o, not a file")
-                for d in directives:
-                    path = out if out.suffix else out / f"{d.name.replace('|', '+')}.npz"
-                    save_directive(path, d)
-                    written.append({"input": source, "out": str(path), "frames": d.num_frames,
-                                    "seconds": d.num_frames / d.fps, "values_given_per_frame": float(d.mask.sum(1).float().mean()),
-                                    "provenance": d.provenance})  # fmt: skip
-            except (ValueError, OSError) as exc:
-                errors[source] = str(exc)
-                fail(str(exc) if str(exc).startswith(str(source)) else f"{source}: {exc}")
-            bar.update(1)
+
+    def convert_and_write(job) -> list[dict]:
+        directives = job()
+        if out.suffix and (len(jobs) > 1 or len(directives) > 1):
+            raise ValueError(f"{out}: several directives need a folder for -o, not a file")
+        rows = []
+        for d in directives:
+            path = out if out.suffix else out / f"{d.name.replace('|', '+')}.npz"
+            save_directive(path, d)
+            rows.append({"out": str(path), "frames": d.num_frames, "seconds": d.num_frames / d.fps,
+                         "values_given_per_frame": float(d.mask.sum(1).float().mean()), "provenance": d.provenance})  # fmt: skip
+        return rows
+
+    done, errors = run_each(jobs, convert_and_write, "converting", unit)
+    written = [{"input": source, **row} for source, rows in done for row in rows]
     if as_json:
         print_json({"written": written, "errors": errors})
     else:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import add_json_flag, add_stage_parser, batch_exit_code, fail, print_json, progress
+from cli.common import add_json_flag, add_stage_parser, batch_exit_code, fail, print_json, run_each
 
 
 def add_parser(subparsers) -> None:
@@ -58,16 +58,12 @@ def run(args) -> int:
     out = Path(args.out)
     if len(args.directives) > 1 and out.suffix:
         return fail(f"{out}: several directives need a folder for -o, not a file")
-    played, errors = [], {}
-    with progress(len(args.directives), "playing", unit="directive") as bar:
-        for path in args.directives:
-            target = out if out.suffix else out / f"{Path(path).stem}.mp4"
-            try:
-                played.append(_play_one(policy, path, target, (width, height)))
-            except (ValueError, OSError, RuntimeError) as exc:
-                errors[path] = str(exc)
-                fail(str(exc))
-            bar.update(1)
+    def play(path: str) -> dict:
+        return _play_one(policy, path, out if out.suffix else out / f"{Path(path).stem}.mp4", (width, height))
+
+    done, errors = run_each([(p, p) for p in args.directives], play, "playing", "directive",
+                            catch=(ValueError, OSError, RuntimeError))  # fmt: skip
+    played = [result for _, result in done]
     if args.json:
         print_json({"played": played, "errors": errors})
     else:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import add_json_flag, add_stage_parser, batch_exit_code, fail, print_json
+from cli.common import add_json_flag, add_stage_parser, batch_exit_code, print_json, run_each
 
 
 def add_parser(subparsers) -> None:
@@ -26,14 +26,12 @@ def run(args) -> int:
     """One set of PNGs per run; a run without a log is reported and skipped."""
     from mhc.train.plots import plot_run
 
-    written, errors = {}, {}
-    for run_dir in args.runs:
+    def plot(run_dir: str) -> list[str]:
         out = Path(args.out) / Path(run_dir).name if args.out and len(args.runs) > 1 else args.out
-        try:
-            written[run_dir] = [str(p) for p in plot_run(run_dir, out)]
-        except (ValueError, OSError) as exc:
-            errors[run_dir] = str(exc)
-            fail(str(exc))
+        return [str(p) for p in plot_run(run_dir, out)]
+
+    done, errors = run_each([(r, r) for r in args.runs], plot, "plotting", "run")
+    written = dict(done)
     if args.json:
         print_json({"written": written, "errors": errors})
     else:
