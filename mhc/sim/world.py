@@ -20,11 +20,19 @@ from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
 from mhc.sim.humanoid import BulletHumanoid, hinge_angle
 
+# stable_pd: PyBullet's stable PD (explicit torques from the PD law, predicted one step ahead without contacts),
+# re-sent every substep. servo: PyBullet's position motors, velocity constraints solved together with the contacts
+# and force-limited at each joint's effort; sent once per control step (they persist). The servo's velocity target
+# is the implicit PD law's, kp e / (kp dt + kd), so its position gain is kp dt / (kp dt + kd). Measured trade-offs
+# in docs/architecture.md (Physics).
+ACTUATORS = ("stable_pd", "servo")
+
 
 @dataclass(frozen=True)
 class PhysicsConfig:
     """Physics settings: physics_hz steps per second, control_hz actions per second (physics_hz / control_hz
-    substeps each), the solver's iterations, a scale on the spec's PD gains, and a scale on the link inertias.
+    substeps each), the solver's iterations, a scale on the spec's PD gains, a scale on the link inertias, and the
+    actuator (one of ACTUATORS).
 
     inertia_scale stands in for rotor inertia (armature), which PyBullet lacks: at 1, stable PD with ground
     contact diverged in 8 of 8 falls at 60, 120 and 240 Hz alike (and PyBullet's own DeepMimic humanoid in 3-4
@@ -35,6 +43,11 @@ class PhysicsConfig:
     solver_iterations: int = 10
     gain_scale: float = 1.0
     inertia_scale: float = 5.0
+    actuator: str = "stable_pd"
+
+    def __post_init__(self):
+        if self.actuator not in ACTUATORS:
+            raise ValueError(f"actuator must be one of {', '.join(ACTUATORS)}, got {self.actuator!r}")
 
     @property
     def substeps(self) -> int:
@@ -123,6 +136,9 @@ class BulletWorld:
             self.kp.append(joint.kp * self.config.gain_scale)
             self.kd.append(joint.kd * self.config.gain_scale)
             self.max_force.append([joint.effort] * joint.num_dofs)
+        dt = 1.0 / self.config.physics_hz
+        self.servo_gain = [kp * dt / (kp * dt + kd) for kp, kd in zip(self.kp, self.kd, strict=True)]
+        self.servo_damping = [1.0] * len(self.kp)
 
     def _release_default_motors(self, h: BulletHumanoid) -> None:
         """PyBullet starts every joint with a velocity motor; zero them so only stable PD acts."""
@@ -159,12 +175,14 @@ class BulletWorld:
         """Advance one control step toward targets (N, J, 4) local quaternions; None = no torques (limp).
 
         PyBullet reports zero applied torque under stable PD, so the env estimates torques from the PD law."""
-        self.step_pd_targets(None if joint_targets is None else [self.pd_targets(q) for q in joint_targets])
+        self.step_pd_targets(None if joint_targets is None else self.pd_targets_batch(joint_targets))
 
     def step_pd_targets(self, targets: list | None) -> None:
         """One control step toward per-humanoid PyBullet targets from `pd_targets`; None = no torques."""
+        if self.config.actuator == "servo":
+            self._send_servo_targets(targets)
         for _ in range(self.config.substeps):
-            if targets is not None:
+            if targets is not None and self.config.actuator == "stable_pd":
                 for h, tgt in zip(self.humanoids, targets, strict=True):
                     p.setJointMotorControlMultiDofArray(
                         h.id, self.joints, p.STABLE_PD_CONTROL, targetPositions=tgt,
@@ -173,16 +191,31 @@ class BulletWorld:
                     )  # fmt: skip
             p.stepSimulation(physicsClientId=self.client)
 
+    def _send_servo_targets(self, targets: list | None) -> None:
+        """Position motors toward the targets for the whole control step; None: zero-force motors (limp)."""
+        if targets is None:
+            for h in self.humanoids:
+                self._release_default_motors(h)
+            return
+        for h, tgt in zip(self.humanoids, targets, strict=True):
+            p.setJointMotorControlMultiDofArray(
+                h.id, self.joints, p.POSITION_CONTROL, targetPositions=tgt, targetVelocities=self.zero_velocity,
+                positionGains=self.servo_gain, velocityGains=self.servo_damping, forces=self.max_force,
+                physicsClientId=self.client,
+            )  # fmt: skip
+
     def pd_targets(self, joint_quat: np.ndarray) -> list[list[float]]:
         """One humanoid's PyBullet targets from local rotations (J, 4): quaternions, and angles for hinges."""
-        out = []
-        for b in self.bodies:
-            q = joint_quat[b]
-            if self.humanoids[0].kind_of_body[b] == p.JOINT_SPHERICAL:
-                out.append(q.tolist())
-            else:
-                out.append([hinge_angle(q)])
-        return out
+        return self.pd_targets_batch(joint_quat[None])[0]
+
+    def pd_targets_batch(self, joint_quat: np.ndarray) -> list[list[list[float]]]:
+        """Every humanoid's PyBullet targets from local rotations (N, J, 4), converted in one vectorised pass
+        (per-joint Python was ~1.3 ms a step at N = 64) and then cut into PyBullet's per-joint lists."""
+        flat = np.empty((joint_quat.shape[0], self._position_width))
+        flat[:, self._ball_cols] = joint_quat[:, self._ball_bodies]
+        hinge = joint_quat[:, self._hinge_bodies]
+        flat[:, self._hinge_cols] = 2.0 * np.arctan2(hinge[..., :3] @ np.asarray(spec.HINGE_AXIS), hinge[..., 3])
+        return [[row[a:b] for a, b in self._target_slices] for row in flat.tolist()]
 
     def _state_columns(self) -> None:
         """Where each body's joint state sits in the flattened getJointStatesMultiDof positions."""
@@ -198,6 +231,9 @@ class BulletWorld:
                 self._hinge_cols.append(col)
                 col += 1
         self._position_width = col
+        widths = [4 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]
+        ends = np.cumsum(widths).tolist()
+        self._target_slices = list(zip([0, *ends[:-1]], ends, strict=True))
 
     def read_state(self, out: SimState | None = None, indices: np.ndarray | None = None) -> SimState:
         """Every humanoid's state (or only those in `indices`) as numpy arrays (N, ...), written into `out` when

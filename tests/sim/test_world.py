@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from mhc.augment import loop_to_length
 from mhc.kinematics import dof_to_joint_quat
@@ -53,10 +54,13 @@ def _walk_open_loop(world: BulletWorld, motion, count: int) -> tuple[int, np.nda
     return held, np.stack(roots)
 
 
-def test_open_loop_walk_replay_holds_at_240_hz(deepmimic_dataset):
-    """PyBullet's own DeepMimic humanoid lasts 24-33 control steps this way at 240 Hz; ours must reach 24."""
+@pytest.mark.parametrize("config", [PhysicsConfig(physics_hz=240), PhysicsConfig(physics_hz=60, actuator="servo")],
+                         ids=["stable_pd-240Hz", "servo-60Hz"])  # fmt: skip
+def test_open_loop_walk_replay_holds_as_long_as_deepmimic_at_240_hz(deepmimic_dataset, config):
+    """PyBullet's own DeepMimic humanoid lasts 24-33 control steps this way at 240 Hz; ours must reach 24: with
+    stable PD at 240 Hz, and with the servo actuator already at 60 Hz (stable PD at 60 Hz holds 12)."""
     walk = loop_to_length(deepmimic_dataset.get("humanoid3d_walk"), 120)
-    world = BulletWorld(1, PhysicsConfig(physics_hz=240))
+    world = BulletWorld(1, config)
     try:
         held, roots = _walk_open_loop(world, walk, 1)
     finally:
@@ -79,7 +83,31 @@ def test_humanoids_in_one_client_do_not_interact(deepmimic_dataset):
     assert np.allclose(two[:n, 0], two[:n, 1], atol=1e-9) and np.allclose(two[:n, 0], one[:n, 0], atol=1e-6)
 
 
+def test_stiff_servos_keep_the_zero_pose_standing_for_10_s():
+    """With PD held at the zero pose, servos solved to convergence (150 iterations) stand for 10 s without a
+    controller: the model, its feet and the contacts can carry a static pose. (Neither stable PD nor servos at
+    10-50 iterations do: stable PD's torques ignore the contact loads, and unconverged joint rows sag; see
+    benchmarks/bench_replay.py.)"""
+    frames = torch.zeros(1, LAYOUT.size)
+    LAYOUT.view(frames, "root_pos")[:, 2] = 0.8815  # soles on the floor: 0.8314 of leg + 0.05 of foot
+    LAYOUT.view(frames, "root_quat")[:, 3] = 1.0
+    state = state_from_frames(frames)
+    world = BulletWorld(1, PhysicsConfig(actuator="servo", solver_iterations=150))
+    try:
+        world.reset(0, state)
+        for _ in range(300):
+            world.step(state.joint_quat)
+            contacts = world.ground_contacts()
+            assert not contacts[0, [b for b in range(15) if b not in (11, 14)]].any()
+        final = world.read_state()
+    finally:
+        world.close()
+    assert final.root_pos[0, 2] > 0.85 and np.abs(final.root_pos[0, :2]).max() < 0.05  # upright, where it stood
+
+
 def test_physics_config_checks_the_rates():
     assert PhysicsConfig(physics_hz=60, control_hz=30).substeps == 2
     with pytest.raises(ValueError, match="whole multiple"):
         _ = PhysicsConfig(physics_hz=50, control_hz=30).substeps
+    with pytest.raises(ValueError, match="actuator must be one of"):
+        PhysicsConfig(actuator="torque")
