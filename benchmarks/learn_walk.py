@@ -51,7 +51,8 @@ def main() -> None:
         if key in log:
             print(f"{key:16s} first tenth {_mean(log[key][:tenth]):8.3f}   last tenth {_mean(log[key][-tenth:]):8.3f}")
     cases = build_cases(["imitation"], dataset, max_frames=150)
-    results = {p.name: run_cases(p, cases, config.env.horizon) for p in (ControllerPolicy.from_checkpoint(args.out), ZeroPolicy())}
+    policies = (ControllerPolicy.from_checkpoint(args.out), ZeroPolicy())
+    results = {p.name: run_cases(p, cases, config.env.horizon, physics=config.env.physics()) for p in policies}
     for policy, by_protocol in summarise_results(results).items():
         s = by_protocol["imitation"]
         print(f"imitation {policy:12s} MPJPE {s['mpjpe_mm']:6.0f} mm  global {s['global_mpjpe_mm']:6.0f} mm  "

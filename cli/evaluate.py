@@ -62,7 +62,8 @@ def run(args) -> int:
     results = {}
     with progress(total, "evaluating", unit="step") as bar:
         for policy in policies:
-            results[policy.name] = run_cases(policy, cases, controller.horizon, args.workers, progress=bar)
+            results[policy.name] = run_cases(policy, cases, controller.horizon, args.workers, progress=bar,
+                                             physics=controller.physics)  # fmt: skip
     summary = summarise_results(results)
     meta = {"checkpoint": str(args.checkpoint), "protocols": protocols, "max_frames": args.max_frames,
             "seed": args.seed, "seconds": time.perf_counter() - start}  # fmt: skip

@@ -37,7 +37,7 @@ def _play_one(policy, path: str, out: Path, size: tuple[int, int]) -> dict:
     directive = load_directive(path)
     if directive.num_frames < 2:
         raise ValueError(f"{path}: a directive needs at least 2 frames to play")
-    rec = record(policy, directive_episode(directive), policy.horizon)[0]
+    rec = record(policy, directive_episode(directive), policy.horizon, physics=policy.physics)[0]
     name = directive.name or Path(path).stem
     render_playback(rec.sim, rec.ref, rec.mask, out, directive.fps, name, *size)
     motion = Motion(rec.sim, directive.fps, name=f"{name}_played", source=str(path))

@@ -15,6 +15,7 @@ import torch
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeBatch, FixedEpisodes
 from mhc.layout import LAYOUT
+from mhc.sim.world import PhysicsConfig
 from mhc.train.checkpoint import load_checkpoint
 from mhc.train.config import config_from_dict
 from mhc.train.networks import Controller, RunningNorm, build_controller
@@ -27,8 +28,9 @@ class ControllerPolicy:
 
     name = "controller"
 
-    def __init__(self, controller: Controller, norm: RunningNorm, horizon: int):
+    def __init__(self, controller: Controller, norm: RunningNorm, horizon: int, physics: PhysicsConfig | None = None):
         self.controller, self.norm, self.horizon = controller, norm, horizon
+        self.physics = physics or PhysicsConfig()  # the physics it was trained in
 
     @classmethod
     def from_checkpoint(cls, checkpoint: str) -> ControllerPolicy:
@@ -36,7 +38,8 @@ class ControllerPolicy:
         payload = load_checkpoint(checkpoint)
         config = config_from_dict(payload["config"], str(checkpoint))
         obs_size = int(payload["obs_size"])
-        policy = cls(build_controller(config.model, obs_size), RunningNorm(obs_size), config.env.horizon)
+        policy = cls(build_controller(config.model, obs_size), RunningNorm(obs_size), config.env.horizon,
+                     config.env.physics())  # fmt: skip
         try:
             policy.controller.load_state_dict(payload["controller"])
             policy.norm.load_state_dict(payload["obs_norm"])
@@ -83,10 +86,13 @@ class Recording:
     blew_up: bool
 
 
-def record(policy, episodes: EpisodeBatch, horizon: int = 10, workers: int = 1, progress=None) -> list[Recording]:
-    """Play every episode (all of one length L) to its end; returns one Recording each, in order."""
+def record(policy, episodes: EpisodeBatch, horizon: int = 10, workers: int = 1, progress=None,
+           physics: PhysicsConfig | None = None) -> list[Recording]:  # fmt: skip
+    """Play every episode (all of one length L) to its end in the given physics; returns one Recording each, in
+    order."""
     n, length = episodes.directive.shape[:2]
-    config = EnvConfig(horizon=horizon, episode_length=length, early_termination=False)
+    config = EnvConfig(horizon=horizon, episode_length=length, early_termination=False,
+                       physics=physics or PhysicsConfig())  # fmt: skip
     sims = torch.zeros(n, length, episodes.directive.shape[2])
     blown = torch.full((n,), length, dtype=torch.long)  # first blown-up frame (length = never)
     with HumanoidVecEnv(n, FixedEpisodes(episodes), config, workers=max(1, min(workers, n))) as env:

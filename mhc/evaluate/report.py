@@ -15,6 +15,7 @@ from mhc.evaluate.harness import record
 from mhc.evaluate.metrics import RULES, clip_metrics, summarise
 from mhc.evaluate.protocols import CATCHUP_FAILED, CHANNEL_MASKS, JOINT_PERCENTS, PROTOCOLS
 from mhc.figures import pyplot, save_figure
+from mhc.sim.world import PhysicsConfig
 
 
 def _batches(cases: list) -> dict[int, list[int]]:
@@ -30,13 +31,15 @@ def _stack(episodes: list[EpisodeBatch]) -> EpisodeBatch:
                           ("init", "directive", "mask", "preset", "fallen")))  # fmt: skip
 
 
-def run_cases(policy, cases: list, horizon: int, workers: int = 1, batch: int = 32, progress=None) -> list[dict]:
-    """Per-case results (metrics dicts with protocol, setting, clip), in the order of cases."""
+def run_cases(policy, cases: list, horizon: int, workers: int = 1, batch: int = 32, progress=None,
+              physics: PhysicsConfig | None = None) -> list[dict]:  # fmt: skip
+    """Per-case results (metrics dicts with protocol, setting, clip), in the order of cases; every policy of one
+    report runs in the controller's physics."""
     results: list[dict | None] = [None] * len(cases)
     for _, indices in sorted(_batches(cases).items()):
         for start in range(0, len(indices), batch):
             chunk = indices[start : start + batch]
-            recordings = record(policy, _stack([cases[i].episode for i in chunk]), horizon, workers, progress)
+            recordings = record(policy, _stack([cases[i].episode for i in chunk]), horizon, workers, progress, physics)
             for i, rec in zip(chunk, recordings, strict=True):
                 case = cases[i]
                 m = clip_metrics(rec.sim, rec.ref, rec.mask, case.skip)

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import yaml
 
+from mhc.sim.world import ACTUATORS, PhysicsConfig
+
 
 @dataclass
 class DataConfig:
@@ -30,7 +32,9 @@ class DataConfig:
 class EnvSection:
     """envs_per_worker × workers envs; the rest as in mhc.env.vec_env.EnvConfig. p_fallen: share of episodes
     starting from a fallen pose; masks: sample the paper's masks (off = always the `full` preset); p_joint_mask:
-    share of masks with joint-level masking; piece_min/max: directive piece lengths in frames."""
+    share of masks with joint-level masking; piece_min/max: directive piece lengths in frames; actuator,
+    solver_iterations: the physics' (mhc.sim.world.PhysicsConfig), kept with the checkpoint so evaluation and
+    playback run the controller in the physics it was trained in."""
 
     envs_per_worker: int = 32
     workers: int = 1
@@ -42,6 +46,12 @@ class EnvSection:
     p_joint_mask: float = 0.5
     piece_min: int = 120
     piece_max: int = 240
+    actuator: str = "stable_pd"
+    solver_iterations: int = 10
+
+    def physics(self) -> PhysicsConfig:
+        """The physics settings of this env section."""
+        return PhysicsConfig(solver_iterations=self.solver_iterations, actuator=self.actuator)
 
 
 @dataclass
@@ -207,6 +217,10 @@ def _check(config: TrainConfig) -> None:
         problems.append("ppo.rollout, ppo.epochs and ppo.minibatch must be at least 1")
     if config.amp.window < 2:
         problems.append("amp.window must be at least 2")
+    if config.env.actuator not in ACTUATORS:
+        problems.append(f"env.actuator must be one of {', '.join(ACTUATORS)}, got {config.env.actuator!r}")
+    if config.env.solver_iterations < 1:
+        problems.append("env.solver_iterations must be at least 1")
     if config.run.device not in ("cpu", "cuda", "auto"):
         problems.append(f"run.device must be cpu, cuda or auto, got {config.run.device!r}")
     if problems:

@@ -127,7 +127,8 @@ class Trainer:
         mplus = mplus_from_dataset(self.dataset, pairs="all" if c.data.mplus else 0)
         sampler = EpisodeSampler(mplus, c.env.episode_length, (c.env.piece_min, c.env.piece_max), c.env.p_fallen,
                                  fallen, masks, seed=c.seed)  # fmt: skip
-        env_config = EnvConfig(c.env.horizon, c.env.episode_length, True, c.env.no_termination_fraction)
+        env_config = EnvConfig(c.env.horizon, c.env.episode_length, True, c.env.no_termination_fraction,
+                               physics=c.env.physics())  # fmt: skip
         self.env = HumanoidVecEnv(c.num_envs, sampler, env_config, workers=c.env.workers)
 
     def _fallen_bank(self) -> torch.Tensor:

@@ -29,3 +29,7 @@ def test_unknown_keys_and_wrong_types_name_the_file_and_key(tmp_path):
         load_config(bad)
     with pytest.raises(ValueError, match="amp.window"):
         load_config(None, {"amp.window": 1})
+    with pytest.raises(ValueError, match="env.actuator must be one of stable_pd, servo, got 'torque'"):
+        load_config(None, {"env.actuator": "torque"})
+    servo = load_config(None, {"env.actuator": "servo", "env.solver_iterations": 20}).env.physics()
+    assert (servo.actuator, servo.solver_iterations) == ("servo", 20)
