@@ -3,14 +3,20 @@
 bare loop: N humanoids in one client; per control step stable PD + stepSimulation per substep and the raw state
 read (base pose and velocity, joint states, contacts), no env logic. env: HumanoidVecEnv.step with uniform
 random actions (observations, rewards, termination, auto-resets from the M+ sampler included).
-Prints one row per (P workers, N envs per worker) and the ratio env / bare.
-usage: python benchmarks/bench_env.py [--seconds 3]
+deepmimic: pybullet's own DeepMimic env (pybullet_envs.deep_mimic, walk clip, stable PD, uniform random actions
+in its bounds), stepped as its gym wrapper steps it (reward, action, physics substeps to 1/30 s, state, reset on
+the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
+Prints one row per (P workers, N envs per worker), the ratio env / bare and env / DeepMimic at 60 Hz.
+usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
+import sys
 import time
 
 import pybullet as p
@@ -20,11 +26,11 @@ from mhc.augment import MPlus, build_pairs
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
-from mhc.sim.world import BulletWorld, PhysicsConfig, empty_state
+from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
 
 
-def bare_loop(n: int, seconds: float) -> float:
-    world = BulletWorld(n, PhysicsConfig())
+def bare_loop(n: int, seconds: float, physics: PhysicsConfig) -> float:
+    world = BulletWorld(n, physics)
     state = empty_state(n)
     state.root_pos[:, 2] = 0.9
     for i in range(n):
@@ -44,8 +50,60 @@ def bare_loop(n: int, seconds: float) -> float:
     return rate
 
 
-def env_loop(sampler, n: int, workers: int, seconds: float) -> tuple[float, float]:
-    with HumanoidVecEnv(n * workers, sampler, EnvConfig(), workers=workers) as env:
+@contextlib.contextmanager
+def _quiet():
+    """Silence stdout, Python's and the C library's (file descriptor 1)."""
+    sys.stdout.flush()
+    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def deepmimic_loop(time_step: float, seconds: float) -> float:
+    """Control steps/s of pybullet's DeepMimic env at a physics step, one env in this process."""
+    import importlib.util
+    import types
+
+    import numpy as np
+    import pybullet_data
+
+    if "pybullet_envs" not in sys.modules:  # its __init__ registers gym envs and needs the old `gym`; skip it
+        package = types.ModuleType("pybullet_envs")
+        package.__path__ = list(importlib.util.find_spec("pybullet_envs").submodule_search_locations)
+        sys.modules["pybullet_envs"] = package
+    from pybullet_envs.deep_mimic.env.pybullet_deep_mimic_env import InitializationStrategy, PyBulletDeepMimicEnv
+    from pybullet_utils.arg_parser import ArgParser
+
+    with _quiet():  # it prints its settings, and its URDF importer warns on the C side
+        args = ArgParser()
+        args.load_file(f"{pybullet_data.getDataPath()}/args/run_humanoid3d_walk_args.txt")
+        env = PyBulletDeepMimicEnv(args, False, time_step=time_step, init_strategy=InitializationStrategy.RANDOM)
+    low, high = np.array(env.build_action_bound_min(-1)), np.array(env.build_action_bound_max(-1))
+    rng = np.random.default_rng(0)
+    substeps = int(round(1.0 / 30.0 / time_step))
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        env.calc_reward(-1)
+        env.set_action(-1, rng.uniform(low, high))
+        for _ in range(substeps):
+            env.update(time_step)
+        env.record_state(-1)
+        if env.is_episode_end():
+            env.reset()
+        steps += 1
+    rate = steps / (time.perf_counter() - start)
+    env._pybullet_client.disconnect()
+    return rate
+
+
+def env_loop(sampler, n: int, workers: int, seconds: float, physics: PhysicsConfig) -> tuple[float, float]:
+    with HumanoidVecEnv(n * workers, sampler, EnvConfig(physics=physics), workers=workers) as env:
         env.reset()
         generator = torch.Generator().manual_seed(0)
         steps, dones, start = 0, 0, time.perf_counter()
@@ -60,22 +118,25 @@ def env_loop(sampler, n: int, workers: int, seconds: float) -> tuple[float, floa
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--actuator", default="stable_pd", choices=ACTUATORS)
     args = parser.parse_args()
     torch.set_num_threads(1)
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     sampler = EpisodeSampler(MPlus(dataset, build_pairs(dataset, 64)), p_fallen=0.0, seed=0)
-    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10")
-    print(f"{'P':>2} {'N/worker':>8} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} {'resets/step':>12}")
-    bare = {n: bare_loop(n, args.seconds) for n in (1, 4, 16, 64)}
+    deepmimic = {hz: deepmimic_loop(1.0 / hz, args.seconds) for hz in (60, 240)}
+    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}")
+    print(f"pybullet's DeepMimic env, control steps/s per core: {deepmimic[60]:.0f} at 60 Hz, "
+          f"{deepmimic[240]:.0f} at 240 Hz")  # fmt: skip
+    print(f"{'P':>2} {'N/worker':>8} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} {'env/DeepMimic':>14} "
+          f"{'resets/step':>12}")  # fmt: skip
+    physics = PhysicsConfig(actuator=args.actuator)
+    bare = {n: bare_loop(n, args.seconds, physics) for n in (1, 4, 16, 64)}
     for workers in (1, 2):
         for n in (1, 4, 16, 64):
-            rate, resets = env_loop(sampler, n, workers, args.seconds)
+            rate, resets = env_loop(sampler, n, workers, args.seconds, physics)
             per_core = rate / workers
-            print(f"{workers:>2} {n:>8} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} {resets:>12.3f}")
-    print(
-        "reference, measured earlier on this machine class (issue 4): pybullet's DeepMimic env 1,550-1,650/s "
-        "per core at 60 Hz, 612-662 at its default 240 Hz"
-    )
+            print(f"{workers:>2} {n:>8} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} "
+                  f"{per_core / deepmimic[60]:>14.2f} {resets:>12.3f}")  # fmt: skip
 
 
 if __name__ == "__main__":
