@@ -33,3 +33,18 @@ def test_unknown_keys_and_wrong_types_name_the_file_and_key(tmp_path):
         load_config(None, {"env.actuator": "torque"})
     servo = load_config(None, {"env.actuator": "servo", "env.solver_iterations": 20}).env.physics()
     assert (servo.actuator, servo.solver_iterations) == ("servo", 20)
+
+
+def test_the_configured_physics_reaches_the_env_and_goes_with_the_checkpoint(tmp_path):
+    from mhc.evaluate.harness import ControllerPolicy
+    from mhc.train.trainer import Trainer
+
+    overrides = {"env.actuator": "servo", "env.solver_iterations": 12, "env.p_fallen": 0.0, "env.envs_per_worker": 2}
+    trainer = Trainer(load_config(REPO / "configs" / "smoke.yaml", overrides), tmp_path, tensorboard=False)
+    try:
+        assert (trainer.env.pool.config.actuator, trainer.env.pool.config.solver_iterations) == ("servo", 12)
+        trainer.save()
+    finally:
+        trainer.close()
+    physics = ControllerPolicy.from_checkpoint(str(tmp_path)).physics  # evaluate and play run in this physics
+    assert (physics.actuator, physics.solver_iterations) == ("servo", 12)
