@@ -50,17 +50,49 @@ class PartDiscriminators(nn.Module):
         for k, indices in enumerate(PARTS.values()):
             masks[k, _window_index(indices, window)] = 1.0
         self.register_buffer("part_masks", masks)
+        for k, m in enumerate(masks):
+            self.register_buffer(f"index_{k}", torch.nonzero(m).squeeze(1), persistent=False)
         if separate:
             self.nets = nn.ModuleList(mlp([int(m.sum()), *hidden], 1) for m in masks)
-            for k, m in enumerate(masks):
-                self.register_buffer(f"index_{k}", torch.nonzero(m).squeeze(1))
         else:
             self.nets = nn.ModuleList([mlp([size + len(PARTS), *hidden], 1)])
+            self._groups(masks)
 
     def forward(self, windows: torch.Tensor) -> torch.Tensor:
         """Logits (B, K) for flattened windows (B, W · POSE_SIZE)."""
         if self.separate:
             return torch.cat([net(windows[:, getattr(self, f"index_{k}")]) for k, net in enumerate(self.nets)], -1)
+        return self._shared(windows)
+
+    def _shared(self, windows: torch.Tensor) -> torch.Tensor:
+        """The shared network on each part's masked window and one-hot code, without the masking: zeroed features
+        add nothing to the first layer, and every part is a union of disjoint feature groups (`_groups`), so the
+        first layer multiplies each group once and each part sums its groups' products. The same function and
+        gradients as masking the full window five times, for one full window's matmul."""
+        net, size = self.nets[0], self.window * POSE_SIZE
+        first = net[0]
+        x, w = windows[:, self.group_order], first.weight[:, self.group_order]  # groups contiguous
+        products = [F.linear(x[:, a:b], w[:, a:b]) for a, b in self.group_bounds]
+        hidden = [sum(products[g] for g in groups) + first.bias + first.weight[:, size + k]
+                  for k, groups in enumerate(self.part_groups)]  # fmt: skip
+        return net[1:](torch.stack(hidden, 1)).squeeze(-1)
+
+    def _groups(self, masks: torch.Tensor) -> None:
+        """Split the window's features into disjoint groups by which parts hold them (e.g. the right arm: upper
+        right and full body); record each group's column range and the groups of each part."""
+        signature = {}
+        for column in torch.nonzero(masks.any(0)).squeeze(1).tolist():
+            signature.setdefault(tuple(masks[:, column].bool().tolist()), []).append(column)
+        keys = list(signature)
+        order = [c for key in keys for c in signature[key]]
+        ends = torch.tensor([len(signature[key]) for key in keys]).cumsum(0).tolist()
+        self.register_buffer("group_order", torch.tensor(order), persistent=False)
+        self.group_bounds = list(zip([0, *ends[:-1]], ends, strict=True))
+        self.part_groups = [[g for g, key in enumerate(keys) if key[k]] for k in range(masks.shape[0])]
+
+    def masked_reference(self, windows: torch.Tensor) -> torch.Tensor:
+        """The shared network's logits computed literally: full window, other parts zeroed, one-hot code appended
+        (what _shared computes faster; kept as its test reference)."""
         b, k = windows.shape[0], len(PARTS)
         masked = windows[:, None, :] * self.part_masks  # (B, K, size)
         code = torch.eye(k, dtype=windows.dtype, device=windows.device).expand(b, k, k)

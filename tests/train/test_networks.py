@@ -50,6 +50,25 @@ def test_style_reward_and_shared_discriminator_shapes():
         assert d(torch.randn(4, 3 * POSE_SIZE)).shape == (4, 5)
 
 
+def test_shared_discriminator_equals_the_literally_masked_window_with_its_part_code():
+    """The fast path multiplies only each part's weight columns; the reference zeroes the other parts' features of
+    the full window and appends the one-hot code. Same logits, same input gradients (the gradient penalty's)."""
+    torch.manual_seed(0)
+    disc = PartDiscriminators(10, [64, 32])
+    windows = torch.randn(9, 10 * POSE_SIZE, requires_grad=True)
+    fast, slow = disc(windows), disc.masked_reference(windows)
+    grad_fast = torch.autograd.grad(fast.pow(2).sum(), windows)[0]
+    grad_slow = torch.autograd.grad(slow.pow(2).sum(), windows)[0]
+    assert fast.shape == (9, len(PARTS))
+    assert torch.allclose(fast, slow, atol=1e-6) and torch.allclose(grad_fast, grad_slow, atol=1e-6)
+    root = list(PARTS).index("root")  # a part's logit ignores every feature outside the part
+    outside = torch.ones(10 * POSE_SIZE, dtype=torch.bool)
+    outside[getattr(disc, f"index_{root}")] = False
+    changed = windows.detach().clone()
+    changed[:, outside] += 1.0
+    assert torch.allclose(disc(changed)[:, root], fast[:, root], atol=1e-6)
+
+
 def test_replay_buffer_wraps_and_round_trips():
     buf = ReplayBuffer(5, 2)
     buf.add(torch.arange(14.0).reshape(7, 2))
