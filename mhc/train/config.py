@@ -70,7 +70,9 @@ class ModelConfig:
 
 @dataclass
 class PPOConfig:
-    """rollout: control steps per env per iteration; bf16: run the update's matmuls in bfloat16 autocast."""
+    """rollout: control steps per env per iteration; bf16: run the update's matmuls in bfloat16 autocast. Off by
+    default: with σ = 0.055 bf16-rounded action means (|mean| ~0.4) moved PPO's ratio by 16-18 % on average at
+    unchanged weights and clipped 30-34 % of the samples (measured, docs/architecture.md)."""
 
     gamma: float = 0.99
     lam: float = 0.95
