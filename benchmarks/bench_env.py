@@ -6,7 +6,8 @@ random actions (observations, rewards, termination, auto-resets from the M+ samp
 deepmimic: pybullet's own DeepMimic env (pybullet_envs.deep_mimic, walk clip, stable PD, uniform random actions
 in its bounds), stepped as its gym wrapper steps it (reward, action, physics substeps to 1/30 s, state, reset on
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
-Prints one row per (P workers, N envs per worker), the ratio env / bare and env / DeepMimic at 60 Hz.
+Prints one row per (P workers, N envs per worker), the ratio env / bare and env / DeepMimic at 60 Hz, and the bare
+loop with one PyBullet client per humanoid instead of all of a worker's humanoids in one client.
 usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo]
 """
 
@@ -29,24 +30,28 @@ from mhc.prepare import expand_inputs, prepare, resolve_manifest
 from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
 
 
-def bare_loop(n: int, seconds: float, physics: PhysicsConfig) -> float:
-    world = BulletWorld(n, physics)
-    state = empty_state(n)
+def bare_loop(n: int, seconds: float, physics: PhysicsConfig, clients: int = 1) -> float:
+    """The bare loop of n humanoids, all in one client (clients=1) or one humanoid per client (clients=n)."""
+    worlds = [BulletWorld(n // clients, physics) for _ in range(clients)]
+    state = empty_state(n // clients)
     state.root_pos[:, 2] = 0.9
-    for i in range(n):
-        world.reset(i, state, i)
-    targets = [world.pd_targets(q) for q in state.joint_quat]
+    for world in worlds:
+        for i in range(len(world.humanoids)):
+            world.reset(i, state, i)
+    targets = [[world.pd_targets(q) for q in state.joint_quat] for world in worlds]
     steps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        world.step_pd_targets(targets)
-        for h in world.humanoids:
-            p.getBasePositionAndOrientation(h.id, physicsClientId=world.client)
-            p.getBaseVelocity(h.id, physicsClientId=world.client)
-            p.getJointStatesMultiDof(h.id, world.joints, physicsClientId=world.client)
-            p.getContactPoints(h.id, world.plane, physicsClientId=world.client)
+        for world, world_targets in zip(worlds, targets, strict=True):
+            world.step_pd_targets(world_targets)
+            for h in world.humanoids:
+                p.getBasePositionAndOrientation(h.id, physicsClientId=world.client)
+                p.getBaseVelocity(h.id, physicsClientId=world.client)
+                p.getJointStatesMultiDof(h.id, world.joints, physicsClientId=world.client)
+                p.getContactPoints(h.id, world.plane, physicsClientId=world.client)
         steps += 1
     rate = steps * n / (time.perf_counter() - start)
-    world.close()
+    for world in worlds:
+        world.close()
     return rate
 
 
@@ -131,12 +136,15 @@ def main() -> None:
           f"{'resets/step':>12}")  # fmt: skip
     physics = PhysicsConfig(actuator=args.actuator)
     bare = {n: bare_loop(n, args.seconds, physics) for n in (1, 4, 16, 64)}
+    own = {n: bare_loop(n, args.seconds, physics, clients=n) for n in (4, 16, 64)}
     for workers in (1, 2):
         for n in (1, 4, 16, 64):
             rate, resets = env_loop(sampler, n, workers, args.seconds, physics)
             per_core = rate / workers
             print(f"{workers:>2} {n:>8} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} "
                   f"{per_core / deepmimic[60]:>14.2f} {resets:>12.3f}")  # fmt: skip
+    print("bare loop, one client per humanoid instead of one per worker, steps/s: "
+          + ", ".join(f"N={n} {own[n]:.0f} ({own[n] / bare[n]:.2f}x)" for n in own))  # fmt: skip
 
 
 if __name__ == "__main__":
