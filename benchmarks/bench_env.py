@@ -14,8 +14,6 @@ usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo]
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import os
 import sys
 import time
@@ -27,6 +25,7 @@ from mhc.augment import MPlus, build_pairs
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
+from mhc.quiet import silenced_output
 from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
 
 
@@ -55,21 +54,6 @@ def bare_loop(n: int, seconds: float, physics: PhysicsConfig, clients: int = 1) 
     return rate
 
 
-@contextlib.contextmanager
-def _quiet():
-    """Silence stdout, Python's and the C library's (file descriptor 1)."""
-    sys.stdout.flush()
-    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
 def deepmimic_loop(time_step: float, seconds: float) -> float:
     """Control steps/s of pybullet's DeepMimic env at a physics step, one env in this process."""
     import importlib.util
@@ -85,7 +69,7 @@ def deepmimic_loop(time_step: float, seconds: float) -> float:
     from pybullet_envs.deep_mimic.env.pybullet_deep_mimic_env import InitializationStrategy, PyBulletDeepMimicEnv
     from pybullet_utils.arg_parser import ArgParser
 
-    with _quiet():  # it prints its settings, and its URDF importer warns on the C side
+    with silenced_output():  # it prints its settings, and its URDF importer warns on the C side
         args = ArgParser()
         args.load_file(f"{pybullet_data.getDataPath()}/args/run_humanoid3d_walk_args.txt")
         env = PyBulletDeepMimicEnv(args, False, time_step=time_step, init_strategy=InitializationStrategy.RANDOM)

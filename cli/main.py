@@ -3,30 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import ctypes
-import os
 import sys
 
+from mhc.quiet import silenced_output
 
-def _import_pybullet_quietly() -> None:
-    """pybullet prints its build time at import; keep stdout clean for --json and stderr for one-line errors."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    os.dup2(devnull, 2)
-    os.close(devnull)
-    try:
-        import pybullet  # noqa: F401
-    finally:
-        ctypes.CDLL(None).fflush(None)  # flush C's stdio buffers while they still point at /dev/null
-        for fd, copy in zip((1, 2), saved):
-            os.dup2(copy, fd)
-            os.close(copy)
-
-
-_import_pybullet_quietly()
+with silenced_output():  # pybullet prints its build time at import: keep stdout clean for --json, stderr for errors
+    import pybullet  # noqa: F401
 
 from cli import (augment, directive, evaluate, fallen_bank, info, joystick, play, plot, prepare_data, show, text,  # noqa: E402
                  track_video, train, vr)
