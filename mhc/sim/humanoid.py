@@ -9,9 +9,9 @@ from mhc.humanoid import spec
 from mhc.humanoid.urdf import sim_urdf_path
 
 
-def hinge_angle(q: np.ndarray) -> float:
-    """Angle (rad) of a hinge's local rotation q (4,) xyzw about the hinge axis (its twist)."""
-    return 2.0 * float(np.arctan2(float(np.dot(q[:3], spec.HINGE_AXIS)), float(q[3])))
+def hinge_angle(q: np.ndarray) -> np.ndarray:
+    """Angles (rad) of hinge local rotations q (..., 4) xyzw about the hinge axis (their twist), shape (...)."""
+    return 2.0 * np.arctan2(q[..., :3] @ np.asarray(spec.HINGE_AXIS), q[..., 3])
 
 
 class BulletHumanoid:
@@ -45,7 +45,7 @@ class BulletHumanoid:
             if kind == p.JOINT_SPHERICAL:
                 p.resetJointStateMultiDof(self.id, joint, joint_quat[body].tolist(), physicsClientId=self.client)
             elif kind == p.JOINT_REVOLUTE:
-                p.resetJointState(self.id, joint, hinge_angle(joint_quat[body]), physicsClientId=self.client)
+                p.resetJointState(self.id, joint, float(hinge_angle(joint_quat[body])), physicsClientId=self.client)
 
     def link_frame_orientations(self) -> np.ndarray:
         """World orientations (J, 4) xyzw of every body's link frame."""

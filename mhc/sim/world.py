@@ -167,7 +167,7 @@ class BulletWorld:
                 )
                 col += 3
             else:
-                angle = hinge_angle(state.joint_quat[row, b])
+                angle = float(hinge_angle(state.joint_quat[row, b]))
                 p.resetJointState(h.id, j, angle, float(state.dof_vel[row, col]), physicsClientId=c)
                 col += 1
 
@@ -213,8 +213,7 @@ class BulletWorld:
         (per-joint Python was ~1.3 ms a step at N = 64) and then cut into PyBullet's per-joint lists."""
         flat = np.empty((joint_quat.shape[0], self._position_width))
         flat[:, self._ball_cols] = joint_quat[:, self._ball_bodies]
-        hinge = joint_quat[:, self._hinge_bodies]
-        flat[:, self._hinge_cols] = 2.0 * np.arctan2(hinge[..., :3] @ np.asarray(spec.HINGE_AXIS), hinge[..., 3])
+        flat[:, self._hinge_cols] = hinge_angle(joint_quat[:, self._hinge_bodies])
         return [[row[a:b] for a, b in self._target_slices] for row in flat.tolist()]
 
     def _state_columns(self) -> None:
