@@ -111,13 +111,20 @@ def write_directives_batch(jobs: list[tuple[str, object]], out, as_json: bool, u
 
     done, errors = run_each(jobs, convert_and_write, "converting", unit)
     written = [{"input": source, **row} for source, rows in done for row in rows]
+    lines = lambda rows: (f"{w['input']}: wrote {w['out']} ({w['frames']} frames, {w['seconds']:.1f} s, "
+                          f"{w['values_given_per_frame']:.0f} values given per frame)" for w in rows)  # fmt: skip
+    return report_batch("written", written, errors, as_json, lines)
+
+
+def report_batch(key: str, results, errors: dict[str, str], as_json: bool, lines) -> int:
+    """Print a batch's summary, as JSON {key: results, "errors": errors} or as the lines(results) strings, and
+    return its exit code (batch_exit_code)."""
     if as_json:
-        print_json({"written": written, "errors": errors})
+        print_json({key: results, "errors": errors})
     else:
-        for w in written:
-            print(f"{w['input']}: wrote {w['out']} ({w['frames']} frames, {w['seconds']:.1f} s, "
-                  f"{w['values_given_per_frame']:.0f} values given per frame)")  # fmt: skip
-    return batch_exit_code(len(written), len(errors))
+        for line in lines(results):
+            print(line)
+    return batch_exit_code(len(results), len(errors))
 
 
 def batch_exit_code(done: int, failed: int) -> int:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import add_json_flag, add_stage_parser, batch_exit_code, fail, print_json, run_each
+from cli.common import add_json_flag, add_stage_parser, fail, report_batch, run_each
 
 
 def add_parser(subparsers) -> None:
@@ -64,10 +64,6 @@ def run(args) -> int:
     done, errors = run_each([(p, p) for p in args.directives], play, "playing", "directive",
                             catch=(ValueError, OSError, RuntimeError))  # fmt: skip
     played = [result for _, result in done]
-    if args.json:
-        print_json({"played": played, "errors": errors})
-    else:
-        for r in played:
-            print(f"{r['directive']}: {r['video']} ({r['frames']} frames, MPJPE {r['mpjpe_mm']:.0f} mm), "
-                  f"motion {r['motion']}")  # fmt: skip
-    return batch_exit_code(len(played), len(errors))
+    lines = lambda rows: (f"{r['directive']}: {r['video']} ({r['frames']} frames, MPJPE {r['mpjpe_mm']:.0f} mm), "
+                          f"motion {r['motion']}" for r in rows)  # fmt: skip
+    return report_batch("played", played, errors, args.json, lines)

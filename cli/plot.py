@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import add_json_flag, add_stage_parser, batch_exit_code, print_json, run_each
+from cli.common import add_json_flag, add_stage_parser, report_batch, run_each
 
 
 def add_parser(subparsers) -> None:
@@ -31,10 +31,6 @@ def run(args) -> int:
         return [str(p) for p in plot_run(run_dir, out)]
 
     done, errors = run_each([(r, r) for r in args.runs], plot, "plotting", "run")
-    written = dict(done)
-    if args.json:
-        print_json({"written": written, "errors": errors})
-    else:
-        for run_dir, paths in written.items():
-            print(f"{run_dir}: wrote {len(paths)} plots to {Path(paths[0]).parent}")
-    return batch_exit_code(len(written), len(errors))
+    lines = lambda written: (f"{run_dir}: wrote {len(paths)} plots to {Path(paths[0]).parent}"
+                             for run_dir, paths in written.items())  # fmt: skip
+    return report_batch("written", dict(done), errors, args.json, lines)
