@@ -1,8 +1,10 @@
 """Env throughput vs the bare PyBullet loop, random actions, control steps/s per core.
 
 bare loop: N humanoids in one client; per control step stable PD + stepSimulation per substep and the raw state
-read (base pose and velocity, joint states, contacts), no env logic. env: HumanoidVecEnv.step with uniform
-random actions (observations, rewards, termination, auto-resets from the M+ sampler included).
+read (base pose and velocity, joint states, contacts), no env logic. env: the env's step with uniform
+random actions (observations, rewards, termination, auto-resets from the M+ sampler included); with P = 2 workers
+both ways of splitting it: "physics" (HumanoidVecEnv: the workers run PyBullet, the env logic runs here) and
+"sharded" (ShardedVecEnv: each worker runs a whole env of N with its own sampler).
 deepmimic: pybullet's own DeepMimic env (pybullet_envs.deep_mimic, walk clip, stable PD, uniform random actions
 in its bounds), stepped as its gym wrapper steps it (reward, action, physics substeps to 1/30 s, state, reset on
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
@@ -22,8 +24,9 @@ import pybullet as p
 import torch
 
 from mhc.augment import MPlus, build_pairs
+from mhc.env.sharded import ShardedVecEnv
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
-from mhc.episodes import EpisodeSampler
+from mhc.episodes import EpisodeSampler, shard_seeds
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
 from mhc.quiet import silenced_output
 from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
@@ -91,8 +94,16 @@ def deepmimic_loop(time_step: float, seconds: float) -> float:
     return rate
 
 
-def env_loop(sampler, n: int, workers: int, seconds: float, physics: PhysicsConfig) -> tuple[float, float]:
-    with HumanoidVecEnv(n * workers, sampler, EnvConfig(physics=physics), workers=workers) as env:
+def env_loop(samplers: list, n: int, workers: int, seconds: float, physics: PhysicsConfig, mode: str) -> tuple[float, float]:
+    """Control steps/s of n * workers envs and the share of env steps that ended an episode. mode "in-process"
+    (workers=1), "physics" (HumanoidVecEnv: PyBullet in the workers, env logic here) or "sharded" (whole envs in
+    the workers, each with its own sampler)."""
+    config = EnvConfig(physics=physics)
+    if mode == "sharded":
+        env = ShardedVecEnv(n * workers, samplers[:workers], config)
+    else:
+        env = HumanoidVecEnv(n * workers, samplers[0], config, workers=workers)
+    with env:
         env.reset()
         generator = torch.Generator().manual_seed(0)
         steps, dones, start = 0, 0, time.perf_counter()
@@ -111,22 +122,24 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
-    sampler = EpisodeSampler(MPlus(dataset, build_pairs(dataset, 64)), p_fallen=0.0, seed=0)
+    mplus = MPlus(dataset, build_pairs(dataset, 64))
+    samplers = [EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
     deepmimic = {hz: deepmimic_loop(1.0 / hz, args.seconds) for hz in (60, 240)}
     print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}")
     print(f"pybullet's DeepMimic env, control steps/s per core: {deepmimic[60]:.0f} at 60 Hz, "
           f"{deepmimic[240]:.0f} at 240 Hz")  # fmt: skip
-    print(f"{'P':>2} {'N/worker':>8} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} {'env/DeepMimic':>14} "
-          f"{'resets/step':>12}")  # fmt: skip
+    print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} "
+          f"{'env/DeepMimic':>14} {'resets/step':>12}")  # fmt: skip
     physics = PhysicsConfig(actuator=args.actuator)
     bare = {n: bare_loop(n, args.seconds, physics) for n in (1, 4, 16, 64)}
     own = {n: bare_loop(n, args.seconds, physics, clients=n) for n in (4, 16, 64)}
-    for workers in (1, 2):
+    for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
         for n in (1, 4, 16, 64):
-            rate, resets = env_loop(sampler, n, workers, args.seconds, physics)
-            per_core = rate / workers
-            print(f"{workers:>2} {n:>8} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} "
-                  f"{per_core / deepmimic[60]:>14.2f} {resets:>12.3f}")  # fmt: skip
+            for mode in modes:
+                rate, resets = env_loop(samplers, n, workers, args.seconds, physics, mode)
+                per_core = rate / workers
+                print(f"{workers:>2} {n:>8} {mode:>10} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} "
+                      f"{per_core / deepmimic[60]:>14.2f} {resets:>12.3f}")  # fmt: skip
     print("bare loop, one client per humanoid instead of one per worker, steps/s: "
           + ", ".join(f"N={n} {own[n]:.0f} ({own[n] / bare[n]:.2f}x)" for n in own))  # fmt: skip
 

@@ -55,6 +55,13 @@ def load_fallen_bank(path) -> torch.Tensor:
     return frames
 
 
+def shard_seeds(seed: int, count: int) -> list[int]:
+    """Seeds of `count` independent samplers of one run (one per env worker); a single sampler keeps `seed`."""
+    if count == 1:
+        return [seed]
+    return [int(np.random.SeedSequence([seed, k]).generate_state(1)[0]) for k in range(count)]
+
+
 class EpisodeSampler:
     """Samples training episodes from M+; `evaluation` builds one without randomness."""
 

@@ -39,6 +39,19 @@ class EnvConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
 
+STEP_FLOATS = ("tracking", "r_height", "r_orientation", "r_velocity", "r_joints", "energy", "torque_l1")
+STEP_FLAGS = ("fall", "timeout", "invalid", "fallen_start")
+
+
+def step_outputs(observation_size: int) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+    """Name -> (shape per env, dtype) of every tensor step returns: obs, reward, done and the info tensors."""
+    per_env = {"obs": ((observation_size,), torch.float32), "reward": ((), torch.float32), "done": ((), torch.bool),
+               "final_obs": ((observation_size,), torch.float32), "frames": ((LAYOUT.size,), torch.float32)}  # fmt: skip
+    per_env.update({name: ((), torch.float32) for name in STEP_FLOATS})
+    per_env.update({name: ((), torch.bool) for name in STEP_FLAGS})
+    return per_env
+
+
 class HumanoidVecEnv:
     """num_envs humanoids over `workers` physics processes; episodes come from `source.sample(k)`
     (an EpisodeSampler, or anything returning an EpisodeBatch)."""
@@ -61,7 +74,12 @@ class HumanoidVecEnv:
             self.terminate_on_fall[n - keep :] = False
         self.fallen_start = torch.zeros(n, dtype=torch.bool)
         self.blowups = 0
-        self.observation_size = POSE_SIZE + lookahead_size(config.horizon)
+        self.observation_size = self.observation_size_for(config)
+
+    @staticmethod
+    def observation_size_for(config: EnvConfig) -> int:
+        """Length of one observation under a config."""
+        return POSE_SIZE + lookahead_size(config.horizon)
 
     # -- episodes -------------------------------------------------------------------------------------------
 

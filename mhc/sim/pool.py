@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from dataclasses import fields
-from multiprocessing import shared_memory
 
 import numpy as np
 
 from mhc.humanoid import spec
+from mhc.ipc import SharedArrays, split_rows
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state
 
 _J, _D = spec.NUM_BODIES, spec.NUM_DOFS
@@ -29,18 +29,11 @@ def _buffer_shapes(n: int) -> dict[str, tuple[tuple[int, ...], type]]:
     return shapes
 
 
-class _Buffers:
-    """Named numpy arrays over one shared-memory block (created by the parent, attached by a worker)."""
+class _Buffers(SharedArrays):
+    """The pool's arrays (see _buffer_shapes) over one shared-memory block."""
 
     def __init__(self, n: int, name: str | None = None):
-        self.shapes = _buffer_shapes(n)
-        sizes = {k: int(np.prod(s)) * np.dtype(t).itemsize for k, (s, t) in self.shapes.items()}
-        total = sum(-(-v // 64) * 64 for v in sizes.values())
-        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=total)
-        self.arrays, offset = {}, 0
-        for k, (shape, dtype) in self.shapes.items():
-            self.arrays[k] = np.ndarray(shape, dtype=dtype, buffer=self.shm.buf, offset=offset)
-            offset += -(-sizes[k] // 64) * 64
+        super().__init__(_buffer_shapes(n), name)
 
     def state(self, prefix: str, rows: slice = slice(None)) -> SimState:
         """The SimState views of `prefix` ("state" or "reset") over some rows."""
@@ -89,7 +82,7 @@ def _worker_main(conn, shm_name: str, total: int, rows: slice, config: PhysicsCo
                 conn.send(f"{type(error).__name__}: {error}")
     finally:
         world.close()
-        buffers.shm.close()
+        buffers.close()
 
 
 class PhysicsPool:
@@ -100,8 +93,7 @@ class PhysicsPool:
             raise ValueError(f"need at least one env per worker: {num_envs} envs, {workers} workers")
         self.num_envs, self.config = num_envs, config
         self.buffers = _Buffers(num_envs)
-        bounds = np.linspace(0, num_envs, workers + 1).round().astype(int)
-        self.rows = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self.rows = split_rows(num_envs, workers)
         self.world, self.procs, self.conns = None, [], []
         if workers == 1:
             self.world = BulletWorld(num_envs, config)
@@ -109,7 +101,7 @@ class PhysicsPool:
             ctx = mp.get_context("spawn")  # no fork of the trainer's torch threads
             for rows in self.rows:
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker_main, args=(child, self.buffers.shm.name, num_envs, rows, config),
+                proc = ctx.Process(target=_worker_main, args=(child, self.buffers.name, num_envs, rows, config),
                                    daemon=True)  # fmt: skip
                 proc.start()
                 self.procs.append(proc)
@@ -177,8 +169,7 @@ class PhysicsPool:
                 proc.terminate()
         self.procs, self.conns = [], []
         if self.buffers is not None:
-            self.buffers.shm.close()
-            self.buffers.shm.unlink()
+            self.buffers.close()
             self.buffers = None
 
     def __enter__(self):

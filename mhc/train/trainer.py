@@ -22,8 +22,9 @@ from mhc.augment import mplus_from_dataset
 from mhc.dataset import Dataset, load_dataset
 from mhc.env.fallen import build_fallen_bank
 from mhc.env.observations import POSE_SIZE
+from mhc.env.sharded import ShardedVecEnv
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
-from mhc.episodes import EpisodeSampler, load_fallen_bank, save_fallen_bank
+from mhc.episodes import EpisodeSampler, load_fallen_bank, save_fallen_bank, shard_seeds
 from mhc.masks import MaskSampler
 from mhc.rewards import compute_reward
 from mhc.train.amp import DemoWindows, PartDiscriminators, ReplayBuffer, WindowHistory, discriminator_loss, style_reward
@@ -125,11 +126,14 @@ class Trainer:
         fallen = self._fallen_bank() if c.env.p_fallen > 0 else None
         masks = MaskSampler(p_joint=c.env.p_joint_mask) if c.env.masks else MaskSampler({"full": 1.0}, p_joint=0.0)
         mplus = mplus_from_dataset(self.dataset, pairs="all" if c.data.mplus else 0)
-        sampler = EpisodeSampler(mplus, c.env.episode_length, (c.env.piece_min, c.env.piece_max), c.env.p_fallen,
-                                 fallen, masks, seed=c.seed)  # fmt: skip
+        samplers = [EpisodeSampler(mplus, c.env.episode_length, (c.env.piece_min, c.env.piece_max), c.env.p_fallen,
+                                   fallen, masks, seed=seed) for seed in shard_seeds(c.seed, c.env.workers)]  # fmt: skip
         env_config = EnvConfig(c.env.horizon, c.env.episode_length, True, c.env.no_termination_fraction,
                                physics=c.env.physics())  # fmt: skip
-        self.env = HumanoidVecEnv(c.num_envs, sampler, env_config, workers=c.env.workers)
+        if c.env.workers == 1:
+            self.env = HumanoidVecEnv(c.num_envs, samplers[0], env_config)
+        else:  # whole envs in the workers: their env logic runs in parallel (see mhc.env.sharded)
+            self.env = ShardedVecEnv(c.num_envs, samplers, env_config)
 
     def _fallen_bank(self) -> torch.Tensor:
         c = self.config.data

@@ -1,0 +1,189 @@
+"""P whole envs in P worker processes, stepped as one: each worker runs a HumanoidVecEnv of its share of the
+envs, physics and env logic (FK, rewards, termination, resets, observations) together, with its own episode
+source, and writes its rows of every step output into one shared-memory block.
+
+Compared with HumanoidVecEnv(workers=P), where the workers run only PyBullet and the caller runs the env logic of
+all envs after the physics, the env logic here runs in parallel on the workers' cores instead of serially in the
+caller (see docs/architecture.md for the figures). The price: one episode source per worker (for training,
+samplers with their own seeds), and the dataset held once per worker.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import pickle
+
+import numpy as np
+import torch
+
+from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
+from mhc.ipc import SharedArrays, receive, split_rows
+
+
+def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    numpy_dtype = {torch.float32: np.float32, torch.bool: np.bool_}
+    shapes = {name: ((num_envs, *shape), numpy_dtype[dtype]) for name, (shape, dtype) in
+              step_outputs(observation_size).items()}  # fmt: skip
+    shapes["action"] = ((num_envs, 28), np.float32)
+    return shapes
+
+
+def _write(arrays: dict, rows: slice, outputs: dict[str, torch.Tensor]) -> None:
+    for name, tensor in outputs.items():
+        arrays[name][rows] = tensor.numpy()
+
+
+def _serve(env: HumanoidVecEnv, arrays: dict, rows: slice, command: str, argument):
+    """Run one command on this worker's env; returns what goes back to the caller."""
+    if command == "reset":
+        _write(arrays, rows, {"obs": env.reset()})
+    elif command == "step":
+        obs, reward, done, info = env.step(torch.from_numpy(arrays["action"][rows]))
+        _write(arrays, rows, {"obs": obs, "reward": reward, "done": done})
+        _write(arrays, rows, {name: info[name] for name in arrays if name in info})
+    elif command == "state_dict":
+        return env.state_dict(argument)
+    elif command == "load_state_dict":
+        env.load_state_dict(*argument)
+    else:
+        raise ValueError(f"unknown command {command!r}")
+    return env.blowups
+
+
+def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, config: EnvConfig) -> None:
+    torch.set_num_threads(1)  # one core per worker: the env's tensors are small, more threads only contend
+    shared = SharedArrays(shapes, shm_name)
+    try:
+        env = HumanoidVecEnv(rows.stop - rows.start, pickle.loads(source), config)
+    except Exception as error:
+        conn.send(f"{type(error).__name__}: {error}")
+        shared.close()
+        return
+    conn.send(None)
+    try:
+        while True:
+            command, argument = receive(conn)
+            if command == "close":
+                break
+            try:
+                conn.send((None, _serve(env, shared.arrays, rows, command, argument)))
+            except Exception as error:  # report, keep serving: the caller decides
+                conn.send((f"{type(error).__name__}: {error}", None))
+    finally:
+        env.close()
+        shared.close()
+
+
+class ShardedVecEnv:
+    """num_envs envs split over len(sources) worker processes; worker k samples its episodes from sources[k].
+
+    step and reset have HumanoidVecEnv's signature and return fresh tensors (copies out of the shared block)."""
+
+    def __init__(self, num_envs: int, sources: list, config: EnvConfig = EnvConfig()):
+        workers = len(sources)
+        if workers < 1 or num_envs < workers:
+            raise ValueError(f"need at least one env per worker: {num_envs} envs, {workers} workers")
+        self.num_envs, self.config = num_envs, config
+        self.observation_size = HumanoidVecEnv.observation_size_for(config)
+        self.shared = SharedArrays(_shapes(num_envs, self.observation_size))
+        self.rows = split_rows(num_envs, workers)
+        self.procs, self.conns, self._blowups = [], [], [0] * workers
+        ctx = mp.get_context("spawn")  # no fork of the caller's torch threads
+        for rows, source in zip(self.rows, sources, strict=True):
+            parent, child = ctx.Pipe()
+            # plain pickle: multiprocessing's own would pass tensors as shared file descriptors, which breaks on
+            # empty storages and ties the worker's dataset to the caller's lifetime
+            proc = ctx.Process(target=_worker_main, args=(child, self.shared.name, self.shared.shapes, rows,
+                                                          pickle.dumps(source), config), daemon=True)  # fmt: skip
+            proc.start()
+            self.procs.append(proc)
+            self.conns.append(parent)
+        failed = [e for e in (self._started(conn) for conn in self.conns) if e is not None]
+        if failed:
+            self.close()
+            raise RuntimeError(f"env worker failed to start: {failed[0]}")
+
+    @staticmethod
+    def _started(conn) -> str | None:
+        try:
+            return conn.recv()
+        except EOFError:
+            return "the worker process exited before its env was built"
+
+    @property
+    def blowups(self) -> int:
+        """Blown-up envs reset so far, over all workers."""
+        return sum(self._blowups)
+
+    def _run(self, command: str, arguments: list | None = None) -> list:
+        """Send a command to every worker (with one argument each) and wait for all of them."""
+        arguments = arguments or [None] * len(self.conns)
+        for conn, argument in zip(self.conns, arguments, strict=True):
+            conn.send((command, argument))
+        replies = [conn.recv() for conn in self.conns]  # blocking: a polling caller takes a core from the workers
+        failed = [error for error, _ in replies if error is not None]
+        if failed:
+            raise RuntimeError(f"env worker failed: {failed[0]}")
+        return [result for _, result in replies]
+
+    def _read(self, name: str) -> torch.Tensor:
+        return torch.from_numpy(self.shared.arrays[name].copy())
+
+    def reset(self) -> torch.Tensor:
+        """Start a new episode in every env; returns the observations (N, O)."""
+        self._blowups = self._run("reset")
+        return self._read("obs")
+
+    def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        """One control step of every env with actions (N, 28); see HumanoidVecEnv.step."""
+        self.shared.arrays["action"][:] = action.detach().float().numpy()
+        self._blowups = self._run("step")
+        info = {name: self._read(name) for name in step_outputs(self.observation_size)}
+        obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")
+        info["blowups"] = self.blowups
+        return obs, reward, done, info
+
+    # -- snapshots (exact resume) --------------------------------------------------------------------------
+
+    def state_dict(self, scratch_prefix: str) -> dict:
+        """Every worker's env state; "physics" lists all workers' world snapshots, in worker order."""
+        shards = self._run("state_dict", [f"{scratch_prefix}.shard{k}" for k in range(len(self.conns))])
+        physics = [blob for shard in shards for blob in shard["physics"]]
+        counts = [len(shard["physics"]) for shard in shards]
+        rest = [{k: v for k, v in shard.items() if k != "physics"} for shard in shards]
+        return {"physics": physics, "physics_counts": counts, "shards": rest}
+
+    def load_state_dict(self, state: dict, scratch_prefix: str) -> None:
+        """Restore a state_dict of a ShardedVecEnv with the same num_envs, workers and config."""
+        shards = state.get("shards")
+        if shards is None or len(shards) != len(self.conns):
+            found = "none" if shards is None else len(shards)
+            raise ValueError(f"snapshot of {found} env workers, this env has {len(self.conns)}")
+        ends = np.cumsum(state["physics_counts"])
+        arguments = []
+        for k, (shard, end, count) in enumerate(zip(shards, ends, state["physics_counts"], strict=True)):
+            physics = state["physics"][end - count : end]
+            arguments.append(({**shard, "physics": physics}, f"{scratch_prefix}.shard{k}"))
+        self._blowups = self._run("load_state_dict", arguments)
+
+    def close(self) -> None:
+        """Stop the workers and free the shared memory."""
+        for conn in self.conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self.procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.terminate()
+        self.procs, self.conns = [], []
+        if self.shared is not None:
+            self.shared.close()
+            self.shared = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

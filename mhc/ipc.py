@@ -1,0 +1,61 @@
+"""Worker processes' plumbing: named numpy arrays over one shared-memory block (created by a parent process,
+attached by its workers), and a command receive that stays awake through short gaps."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from multiprocessing import shared_memory
+
+import numpy as np
+
+_ALIGN = 64  # bytes: each array starts on its own cache line
+SPIN_SECONDS = 0.02
+
+
+class SharedArrays:
+    """Arrays `shapes` (name -> (shape, dtype)) in one block; name=None creates the block, a name attaches to it."""
+
+    def __init__(self, shapes: dict[str, tuple[tuple[int, ...], type]], name: str | None = None):
+        self.shapes = shapes
+        sizes = {k: int(np.prod(s)) * np.dtype(t).itemsize for k, (s, t) in shapes.items()}
+        total = max(1, sum(-(-v // _ALIGN) * _ALIGN for v in sizes.values()))
+        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=total)
+        self.owner = name is None
+        self.arrays, offset = {}, 0
+        for k, (shape, dtype) in shapes.items():
+            self.arrays[k] = np.ndarray(shape, dtype=dtype, buffer=self.shm.buf, offset=offset)
+            offset += -(-sizes[k] // _ALIGN) * _ALIGN
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    def close(self) -> None:
+        """Detach; the creator also frees the block."""
+        self.arrays = {}
+        self.shm.close()
+        if self.owner:
+            self.shm.unlink()
+
+
+def split_rows(count: int, workers: int) -> list[slice]:
+    """Rows 0..count split into `workers` contiguous, near-equal slices, one per worker."""
+    bounds = np.linspace(0, count, workers + 1).round().astype(int)
+    return [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
+
+
+def receive(conn, spin_seconds: float = SPIN_SECONDS):
+    """conn.recv(), polling (and yielding the core) for up to spin_seconds before it blocks.
+
+    On this machine's virtual CPUs a process that blocks between short commands runs its next command ~1.4x
+    slower (a worker's env step of 64 envs: 42-45 ms after a blocking wait, 32-39 ms after a polling one),
+    probably because an idle virtual CPU is descheduled and comes back with cold caches. Polling bridges the caller's short gaps between steps;
+    the limit keeps a long gap (the learner's update) from costing a core."""
+    deadline = time.perf_counter() + spin_seconds
+    while not conn.poll(0):
+        if time.perf_counter() > deadline:
+            break
+        os.sched_yield()
+    return conn.recv()

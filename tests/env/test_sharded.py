@@ -1,0 +1,84 @@
+"""ShardedVecEnv: whole envs in worker processes agree bit for bit with the same envs in this process, resume
+exactly from a state_dict, and report a worker's failure as one clear error."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mhc.augment import MPlus, build_pairs
+from mhc.env.sharded import ShardedVecEnv
+from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
+from mhc.episodes import EpisodeSampler, shard_seeds
+
+CONFIG = EnvConfig(episode_length=120)
+
+
+def _samplers(dataset, count: int) -> list[EpisodeSampler]:
+    mplus = MPlus(dataset, build_pairs(dataset, 8, seed=0))
+    return [EpisodeSampler(mplus, 120, (60, 90), p_fallen=0.0, seed=s) for s in shard_seeds(5, count)]
+
+
+def _actions(steps: int, n: int) -> list[torch.Tensor]:
+    generator = torch.Generator().manual_seed(1)
+    return [torch.rand(n, 28, generator=generator) * 2 - 1 for _ in range(steps)]
+
+
+def _outputs(step_result) -> dict[str, torch.Tensor]:
+    obs, reward, done, info = step_result
+    return {"obs": obs, "reward": reward, "done": done, **{k: v for k, v in info.items() if k != "blowups"}}
+
+
+def test_sharded_env_equals_its_shards_run_in_process(deepmimic_dataset):
+    """Two workers of 3 envs against two in-process envs of 3 with the same samplers: every output equal, over
+    enough random-action steps that envs fall and reset from their own samplers."""
+    actions = _actions(30, 6)
+    with ShardedVecEnv(6, _samplers(deepmimic_dataset, 2), CONFIG) as sharded:
+        got_reset = sharded.reset()
+        got = [_outputs(sharded.step(a)) for a in actions]
+        blowups = sharded.blowups
+    shards = [HumanoidVecEnv(3, sampler, CONFIG) for sampler in _samplers(deepmimic_dataset, 2)]
+    try:
+        assert torch.equal(got_reset, torch.cat([env.reset() for env in shards]))
+        dones = 0
+        for action, out in zip(actions, got, strict=True):
+            parts = [_outputs(env.step(action[3 * k : 3 * k + 3])) for k, env in enumerate(shards)]
+            assert set(out) == set(parts[0]) == set(step_outputs(1))  # the shared block carries every output
+            for name, value in out.items():
+                assert torch.equal(value, torch.cat([p[name] for p in parts])), name
+            dones += int(out["done"].sum())
+        assert dones >= 2  # resets happened, so each worker's own sampler was exercised
+        assert blowups == sum(env.blowups for env in shards)
+    finally:
+        for env in shards:
+            env.close()
+
+
+def test_sharded_env_resumes_exactly_from_its_state_dict(deepmimic_dataset, tmp_path):
+    actions = _actions(16, 4)
+    with ShardedVecEnv(4, _samplers(deepmimic_dataset, 2), CONFIG) as env:
+        env.reset()
+        for a in actions[:8]:
+            env.step(a)
+        state = env.state_dict(str(tmp_path / "snap"))
+        assert len(state["physics"]) == 2 and all(isinstance(b, bytes) for b in state["physics"])
+        straight = [_outputs(env.step(a)) for a in actions[8:]]
+    with ShardedVecEnv(4, _samplers(deepmimic_dataset, 2), CONFIG) as resumed:
+        resumed.reset()
+        resumed.step(actions[0])  # diverge first, so the restore has to overwrite everything
+        resumed.load_state_dict(state, str(tmp_path / "load"))
+        again = [_outputs(resumed.step(a)) for a in actions[8:]]
+    for a, b in zip(straight, again, strict=True):
+        for name in a:
+            assert torch.equal(a[name], b[name]), name
+
+
+def test_sharded_env_reports_worker_errors_and_bad_snapshots(deepmimic_dataset, tmp_path):
+    with pytest.raises(ValueError, match="at least one env per worker"):
+        ShardedVecEnv(1, _samplers(deepmimic_dataset, 2), CONFIG)
+    short = EnvConfig(episode_length=60)  # the samplers make 120-frame directives
+    with ShardedVecEnv(2, _samplers(deepmimic_dataset, 2), short) as env:
+        with pytest.raises(RuntimeError, match="env worker failed: ValueError: directive of 120 frames"):
+            env.reset()
+        with pytest.raises(ValueError, match="snapshot of 3 env workers, this env has 2"):
+            env.load_state_dict({"shards": [{}, {}, {}], "physics": [], "physics_counts": []}, str(tmp_path / "x"))
