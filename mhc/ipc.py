@@ -10,6 +10,8 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
+from mhc.quiet import silenced_output
+
 _ALIGN = 64  # bytes: each array starts on its own cache line
 SPIN_SECONDS = 0.02
 
@@ -38,6 +40,14 @@ class SharedArrays:
         self.shm.close()
         if self.owner:
             self.shm.unlink()
+
+
+def start_quietly(process) -> None:
+    """Start a spawned worker with its stdout and stderr on /dev/null (it inherits the descriptors as they are
+    at the start), so PyBullet's import banner and URDF warnings in the worker stay out of the caller's --json
+    output; the worker reports its errors through its pipe."""
+    with silenced_output():
+        process.start()
 
 
 def split_rows(count: int, workers: int) -> list[slice]:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
-from mhc.ipc import SharedArrays, receive, split_rows
+from mhc.ipc import SharedArrays, receive, split_rows, start_quietly
 
 
 def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -95,7 +95,7 @@ class ShardedVecEnv:
             # empty storages and ties the worker's dataset to the caller's lifetime
             proc = ctx.Process(target=_worker_main, args=(child, self.shared.name, self.shared.shapes, rows,
                                                           pickle.dumps(source), config), daemon=True)  # fmt: skip
-            proc.start()
+            start_quietly(proc)
             self.procs.append(proc)
             self.conns.append(parent)
         failed = [e for e in (self._started(conn) for conn in self.conns) if e is not None]

@@ -13,7 +13,7 @@ from dataclasses import fields
 import numpy as np
 
 from mhc.humanoid import spec
-from mhc.ipc import SharedArrays, split_rows
+from mhc.ipc import SharedArrays, split_rows, start_quietly
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state
 
 _J, _D = spec.NUM_BODIES, spec.NUM_DOFS
@@ -103,7 +103,7 @@ class PhysicsPool:
                 parent, child = ctx.Pipe()
                 proc = ctx.Process(target=_worker_main, args=(child, self.buffers.name, num_envs, rows, config),
                                    daemon=True)  # fmt: skip
-                proc.start()
+                start_quietly(proc)
                 self.procs.append(proc)
                 self.conns.append(parent)
         self.state = self.buffers.state("state")
