@@ -10,7 +10,7 @@ in its bounds), stepped as its gym wrapper steps it (reward, action, physics sub
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
 Prints one row per (P workers, N envs per worker), the ratio env / bare and env / DeepMimic at 60 Hz, and the bare
 loop with one PyBullet client per humanoid instead of all of a worker's humanoids in one client.
-usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo]
+usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled]
 """
 
 from __future__ import annotations
@@ -94,11 +94,10 @@ def deepmimic_loop(time_step: float, seconds: float) -> float:
     return rate
 
 
-def env_loop(samplers: list, n: int, workers: int, seconds: float, physics: PhysicsConfig, mode: str) -> tuple[float, float]:
+def env_loop(samplers: list, n: int, workers: int, seconds: float, config: EnvConfig, mode: str) -> tuple[float, float]:
     """Control steps/s of n * workers envs and the share of env steps that ended an episode. mode "in-process"
     (workers=1), "physics" (HumanoidVecEnv: PyBullet in the workers, env logic here) or "sharded" (whole envs in
     the workers, each with its own sampler)."""
-    config = EnvConfig(physics=physics)
     if mode == "sharded":
         env = ShardedVecEnv(n * workers, samplers[:workers], config)
     else:
@@ -106,6 +105,8 @@ def env_loop(samplers: list, n: int, workers: int, seconds: float, physics: Phys
     with env:
         env.reset()
         generator = torch.Generator().manual_seed(0)
+        for _ in range(3):  # compiles the post-physics kernel, when asked to, outside the timed steps
+            env.step(torch.rand(env.num_envs, 28, generator=generator) * 2 - 1)
         steps, dones, start = 0, 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
             _, _, done, _ = env.step(torch.rand(env.num_envs, 28, generator=generator) * 2 - 1)
@@ -119,13 +120,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--actuator", default="stable_pd", choices=ACTUATORS)
+    parser.add_argument("--compiled", action="store_true", help="the env's post-physics work torch.compile'd")
     args = parser.parse_args()
     torch.set_num_threads(1)
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     mplus = MPlus(dataset, build_pairs(dataset, 64))
     samplers = [EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
     deepmimic = {hz: deepmimic_loop(1.0 / hz, args.seconds) for hz in (60, 240)}
-    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}")
+    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}, "
+          f"post-physics {'compiled' if args.compiled else 'eager'}")
     print(f"pybullet's DeepMimic env, control steps/s per core: {deepmimic[60]:.0f} at 60 Hz, "
           f"{deepmimic[240]:.0f} at 240 Hz")  # fmt: skip
     print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} "
@@ -136,7 +139,8 @@ def main() -> None:
     for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
         for n in (1, 4, 16, 64):
             for mode in modes:
-                rate, resets = env_loop(samplers, n, workers, args.seconds, physics, mode)
+                config = EnvConfig(compiled=args.compiled, physics=physics)
+                rate, resets = env_loop(samplers, n, workers, args.seconds, config, mode)
                 per_core = rate / workers
                 print(f"{workers:>2} {n:>8} {mode:>10} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} "
                       f"{per_core / deepmimic[60]:>14.2f} {resets:>12.3f}")  # fmt: skip

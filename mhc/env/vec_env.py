@@ -10,6 +10,7 @@ Directives are padded with their last frame so the lookahead never runs off the 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,20 +23,23 @@ from mhc.episodes import EpisodeBatch
 from mhc.layout import LAYOUT
 from mhc.rewards import compute_energy_cost, compute_reward, compute_tracking_reward
 from mhc.sim.pool import PhysicsPool
-from mhc.sim.world import PhysicsConfig, frames_from_state, state_from_frames
+from mhc.sim.world import PhysicsConfig, frames_from_tensors, state_from_frames, state_tensors
 
 
 @dataclass(frozen=True)
 class EnvConfig:
     """horizon: lookahead frames H; episode_length: directive frames L per episode; early_termination: end
     episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
-    catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions)."""
+    catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions); compiled: run the post-physics work
+    (after_physics) as one torch.compile'd kernel, for long runs: it compiles in ~7 s from inductor's disk cache
+    (~50 s the first time) and then saves ~3.7 ms a step at N = 64 (5.9 ms eager)."""
 
     horizon: int = 10
     episode_length: int = 300
     early_termination: bool = True
     no_termination_fraction: float = 0.0
     action_centre: str = "zero"
+    compiled: bool = False
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
 
@@ -50,6 +54,36 @@ def step_outputs(observation_size: int) -> dict[str, tuple[tuple[int, ...], torc
     per_env.update({name: ((), torch.float32) for name in STEP_FLOATS})
     per_env.update({name: ((), torch.bool) for name in STEP_FLAGS})
     return per_env
+
+
+def observation(frames, directive, mask, rows, t, horizon: int) -> torch.Tensor:
+    """Observations (K, O) of envs `rows` (K,) at frames (K, F) and time t (K,), from every env's directives
+    (N, L, F) and masks: the pose, then the lookahead of frames t+1..t+H."""
+    idx = t[:, None] + torch.arange(1, horizon + 1)
+    window, given = directive[rows[:, None], idx], mask[rows[:, None], idx]
+    return torch.cat((pose_features(frames), lookahead_features(frames, window, given)), dim=-1)
+
+
+def after_physics(state: tuple, contacts, directive, mask, t, action, prev_action, target_quat,
+                  terminate_on_fall, torque_estimate: TorqueEstimate, horizon: int) -> dict[str, torch.Tensor]:
+    """Every env's work after the physics, as one pure function of tensors (so torch.compile can fuse it):
+    frames of the state (FK), blow-ups, tracking terms, torque estimate, energy, reward without style, falls,
+    and the observations. state: state_tensors of the pool's state; t: each env's time after the step."""
+    rows = torch.arange(t.shape[0])
+    target, given = directive[rows, t], mask[rows, t]
+    frames = frames_from_tensors(*state)
+    invalid = detect_blowup(frames)
+    frames = torch.where(invalid[:, None], target, frames)  # keep NaN out of every kernel below; reset, dropped
+    tracking = compute_tracking_reward(frames, target, given)
+    torque = torque_estimate(target_quat, state[4], state[5])
+    energy = compute_energy_cost(action, prev_action, torque)
+    return {
+        "frames": frames, "obs": observation(frames, directive, mask, rows, t, horizon),
+        "reward": compute_reward(tracking.total, torch.zeros_like(energy), energy),
+        "tracking": tracking.total, "r_height": tracking.height, "r_orientation": tracking.orientation,
+        "r_velocity": tracking.velocity, "r_joints": tracking.joints, "energy": energy, "torque_l1": torque,
+        "fall": detect_fall(frames, target, given, contacts) & terminate_on_fall, "invalid": invalid,
+    }  # fmt: skip
 
 
 class HumanoidVecEnv:
@@ -75,6 +109,18 @@ class HumanoidVecEnv:
         self.fallen_start = torch.zeros(n, dtype=torch.bool)
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
+        self._compiled = torch.compile(after_physics, dynamic=False) if config.compiled else None
+
+    def _after_physics(self, *args) -> dict[str, torch.Tensor]:
+        """after_physics, compiled when the config asks for it; a machine where compiling fails (no C++
+        compiler) warns once and goes on eager."""
+        if self._compiled is not None:
+            try:
+                return self._compiled(*args)
+            except torch._dynamo.exc.BackendCompilerFailed as error:
+                warnings.warn(f"env: torch.compile failed, the env goes on eager ({str(error)[:200]})", stacklevel=2)
+                self._compiled = None
+        return after_physics(*args)
 
     @staticmethod
     def observation_size_for(config: EnvConfig) -> int:
@@ -116,30 +162,17 @@ class HumanoidVecEnv:
         action = action.detach().float().clamp(-1.0, 1.0)
         target_quat = self.actions.to_joint_quat(action)
         self.pool.step(target_quat.double().numpy())
-        state = self.pool.state
-        self.frames = frames_from_state(state)
         self.t += 1
-        target, mask = self.current_targets()
-        invalid = detect_blowup(self.frames)
-        if invalid.any():  # keep NaN out of every kernel below; these rows are reset and dropped
-            self.frames[invalid] = target[invalid]
-        tracking = compute_tracking_reward(self.frames, target, mask)
-        torque = self.torque(target_quat, torch.from_numpy(state.joint_quat).float(),
-                             torch.from_numpy(state.dof_vel).float())  # fmt: skip
-        energy = compute_energy_cost(action, self.prev_action, torque)
-        reward = compute_reward(tracking.total, torch.zeros(self.num_envs), energy)
-        self.prev_action = action
-        contacts = torch.from_numpy(self.pool.contacts.copy())
-        fall = detect_fall(self.frames, target, mask, contacts) & self.terminate_on_fall
+        out = self._after_physics(state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
+                                  self.directive, self.mask, self.t, action, self.prev_action, target_quat,
+                                  self.terminate_on_fall, self.torque, self.config.horizon)  # fmt: skip
+        self.frames, self.prev_action = out.pop("frames"), action
+        fall, invalid = out["fall"], out["invalid"]
         timeout = self.t >= self.last_frame
         done = fall | timeout | invalid
-        final_obs = self.observe()
-        info = {
-            "tracking": tracking.total, "r_height": tracking.height, "r_orientation": tracking.orientation,
-            "r_velocity": tracking.velocity, "r_joints": tracking.joints, "energy": energy, "torque_l1": torque,
-            "fall": fall, "timeout": timeout & ~fall & ~invalid, "invalid": invalid, "final_obs": final_obs,
-            "fallen_start": self.fallen_start.clone(), "frames": self.frames.clone(),
-        }  # fmt: skip
+        final_obs, reward = out.pop("obs"), out.pop("reward")
+        info = {**out, "timeout": timeout & ~fall & ~invalid, "final_obs": final_obs,
+                "fallen_start": self.fallen_start.clone(), "frames": self.frames.clone()}  # fmt: skip
         obs = final_obs
         if done.any():
             ids = torch.nonzero(done).squeeze(1)
@@ -153,10 +186,7 @@ class HumanoidVecEnv:
     def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
         ids = torch.arange(self.num_envs) if env_ids is None else env_ids
-        frames = self.frames[ids]
-        idx = self.t[ids, None] + torch.arange(1, self.config.horizon + 1)
-        window, mask = self.directive[ids[:, None], idx], self.mask[ids[:, None], idx]
-        return torch.cat((pose_features(frames), lookahead_features(frames, window, mask)), dim=-1)
+        return observation(self.frames[ids], self.directive, self.mask, ids, self.t[ids], self.config.horizon)
 
     def current_targets(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Directive frames (N, F) and masks (N, F) at each env's t."""

@@ -7,7 +7,7 @@ All state goes in and out as numpy arrays (N, ...) so the env can batch the rest
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pybullet as p
@@ -309,14 +309,17 @@ def state_from_frames(frames) -> SimState:
     )
 
 
-def frames_from_state(state: SimState):
+def state_tensors(state: SimState) -> tuple[torch.Tensor, ...]:
+    """The arrays of a SimState as float32 tensors, in SimState's field order."""
+    return tuple(torch.from_numpy(np.ascontiguousarray(getattr(state, f.name))).float() for f in fields(SimState))
+
+
+def frames_from_tensors(root_pos, root_quat, root_lin_vel, root_ang_vel, joint_quat, dof_vel) -> torch.Tensor:
+    """Frames (N, F) in the layout from a simulator state's tensors, every derived channel by batched FK."""
+    velocities = {"root_lin_vel": root_lin_vel, "root_ang_vel": root_ang_vel, "dof_vel": dof_vel}
+    return compute_frames(root_pos, root_quat, joint_quat_to_dof(joint_quat), 30.0, velocities)
+
+
+def frames_from_state(state: SimState) -> torch.Tensor:
     """Frames (N, F) in the layout from a simulator state, every derived channel by batched FK in torch."""
-    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).float()
-    velocities = {
-        "root_lin_vel": t(state.root_lin_vel),
-        "root_ang_vel": t(state.root_ang_vel),
-        "dof_vel": t(state.dof_vel),
-    }
-    return compute_frames(
-        t(state.root_pos), t(state.root_quat), joint_quat_to_dof(t(state.joint_quat)), 30.0, velocities
-    )
+    return frames_from_tensors(*state_tensors(state))

@@ -34,7 +34,8 @@ class EnvSection:
     starting from a fallen pose; masks: sample the paper's masks (off = always the `full` preset); p_joint_mask:
     share of masks with joint-level masking; piece_min/max: directive piece lengths in frames; actuator,
     solver_iterations: the physics' (mhc.sim.world.PhysicsConfig), kept with the checkpoint so evaluation and
-    playback run the controller in the physics it was trained in."""
+    playback run the controller in the physics it was trained in; compiled: the env's post-physics work as one
+    torch.compile'd kernel (EnvConfig.compiled: ~7 s to compile from the disk cache, ~50 s the first time)."""
 
     envs_per_worker: int = 32
     workers: int = 1
@@ -48,6 +49,7 @@ class EnvSection:
     piece_max: int = 240
     actuator: str = "stable_pd"
     solver_iterations: int = 10
+    compiled: bool = False
 
     def physics(self) -> PhysicsConfig:
         """The physics settings of this env section."""

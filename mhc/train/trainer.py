@@ -129,7 +129,7 @@ class Trainer:
         samplers = [EpisodeSampler(mplus, c.env.episode_length, (c.env.piece_min, c.env.piece_max), c.env.p_fallen,
                                    fallen, masks, seed=seed) for seed in shard_seeds(c.seed, c.env.workers)]  # fmt: skip
         env_config = EnvConfig(c.env.horizon, c.env.episode_length, True, c.env.no_termination_fraction,
-                               physics=c.env.physics())  # fmt: skip
+                               compiled=c.env.compiled, physics=c.env.physics())  # fmt: skip
         if c.env.workers == 1:
             self.env = HumanoidVecEnv(c.num_envs, samplers[0], env_config)
         else:  # whole envs in the workers: their env logic runs in parallel (see mhc.env.sharded)

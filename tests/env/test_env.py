@@ -4,6 +4,9 @@ determinism, and workers that agree with the in-process world."""
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -20,6 +23,7 @@ from mhc.kinematics import dof_to_joint_quat
 from mhc.layout import LAYOUT
 from mhc.masks import preset_mask
 from mhc.sim.world import frames_from_state
+from tests.conftest import REPO
 
 KNEE = list(spec.dof_names()).index("right_knee")
 
@@ -140,21 +144,54 @@ def test_a_getup_clip_lying_start_does_not_terminate(deepmimic_dataset):
             assert not info["fall"].any()
 
 
-def _rollout(deepmimic_dataset, workers: int, steps: int = 20) -> torch.Tensor:
+def _rollout(deepmimic_dataset, workers: int, steps: int = 20, compiled: bool = False) -> torch.Tensor:
     dataset = deepmimic_dataset
     sampler = EpisodeSampler(MPlus(dataset, build_pairs(dataset, 8, seed=0)), p_fallen=0.0, seed=3)
     generator = torch.Generator().manual_seed(0)
     out = []
-    with HumanoidVecEnv(4, sampler, EnvConfig(episode_length=300), workers=workers) as env:
+    with HumanoidVecEnv(4, sampler, EnvConfig(episode_length=300, compiled=compiled), workers=workers) as env:
         out.append(env.reset())
         for _ in range(steps):
-            obs, reward, _, _ = env.step(torch.rand(4, 28, generator=generator) * 2 - 1)
-            out += [obs, reward[:, None]]
+            obs, reward, done, info = env.step(torch.rand(4, 28, generator=generator) * 2 - 1)
+            out += [obs, reward[:, None], done[:, None], info["energy"][:, None], info["fall"][:, None]]
     return torch.cat(out, 1)
 
 
 def test_the_same_seed_gives_the_same_rollout(deepmimic_dataset):
     assert torch.equal(_rollout(deepmimic_dataset, 1), _rollout(deepmimic_dataset, 1))
+
+
+def test_the_compiled_post_physics_kernel_equals_the_eager_one(deepmimic_dataset):
+    """Fusion reorders float operations, so equal to float32 rounding; actions alone drive the physics, so the
+    runs cannot drift apart, and episodes end (and reset) at the same steps."""
+    eager, compiled = _rollout(deepmimic_dataset, 1, 30), _rollout(deepmimic_dataset, 1, 30, compiled=True)
+    assert eager.shape == compiled.shape
+    assert np.abs((eager - compiled).numpy()).max() < 1e-4
+
+
+_NO_COMPILER = """
+import warnings, torch, torch._inductor.config as inductor
+from mhc.augment import MPlus, build_pairs
+from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
+from mhc.episodes import EpisodeSampler
+from mhc.prepare import expand_inputs, prepare, resolve_manifest
+inductor.cpp.cxx = ("/nonexistent/g++",)
+dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
+sampler = EpisodeSampler(MPlus(dataset, build_pairs(dataset, 8)), p_fallen=0.0, seed=0)
+with warnings.catch_warnings(record=True) as caught, HumanoidVecEnv(2, sampler, EnvConfig(compiled=True)) as env:
+    warnings.simplefilter("always")
+    env.reset()
+    rewards = [float(env.step(torch.zeros(2, 28))[1].sum()) for _ in range(3)]
+print(sum(str(w.message).startswith("env: torch.compile failed") for w in caught), len(rewards))
+"""
+
+
+def test_a_failed_compile_warns_once_and_the_env_goes_on_eager(tmp_path):
+    """In a subprocess with its own inductor cache, so no cached kernel hides the missing compiler."""
+    env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(REPO)}
+    out = subprocess.run([sys.executable, "-c", _NO_COMPILER], env=env, cwd=REPO, capture_output=True, text=True,
+                         timeout=300, check=True)  # fmt: skip
+    assert out.stdout.split() == ["1", "3"]
 
 
 def test_two_worker_processes_match_one_in_process_world(deepmimic_dataset):
