@@ -49,7 +49,9 @@ def main() -> None:
           f"epochs {config.ppo.epochs}, torch threads {torch.get_num_threads()}")
     print(f"setup {setup:.1f} s; {done} samples in {elapsed:.1f} s after the first iteration")
     print(f"samples/s {done / elapsed:.0f}   samples/h {3600 * done / elapsed / 1e6:.2f} M")
-    print(f"time split: rollout {100 * rollout / (rollout + update):.0f} %, update {100 * update / (rollout + update):.0f} %")
+    iterations = (done // (config.num_envs * config.ppo.rollout)) or 1
+    print(f"time split: rollout {100 * rollout / (rollout + update):.0f} %, update {100 * update / (rollout + update):.0f} %"
+          f" (per iteration: rollout {rollout / iterations:.2f} s, update {update / iterations:.2f} s)")
 
 
 if __name__ == "__main__":
