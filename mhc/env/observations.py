@@ -3,9 +3,13 @@
 pose (N, POSE_SIZE): root height, root 6D rotation, root linear and angular velocity (all in the heading frame),
 joint 6D rotations, local body positions (the layout's local_pos is already heading-local), DoF velocities.
 
-lookahead (N, H · 2 · LOOK_SIZE): for each of the H frames the directive channels below, moved into the current
-humanoid's heading frame (positions relative to its root in the plane, heights kept), masked entries zeroed,
-followed by the frame's mask (1 = given). Masks may change per frame (video occlusion), so each frame carries its own.
+lookahead (N, H · (LOOK_SIZE + MASK_BITS)): for each of the H frames the directive channels below, moved into the
+current humanoid's heading frame (positions relative to its root in the plane, heights kept), masked entries
+zeroed, followed by the frame's mask bits (1 = given): one per root value, and one per body of each per-body
+channel (a body's 6D rotation or position is given or hidden as a whole by every preset, joint mask and converter;
+a partly given body counts as given, its hidden values zero). Per-value bits would be 197 instead of 62 and
+make the observation 4,116 values instead of 2,766, most of the learner's first-layer cost. Masks may change per
+frame (video occlusion), so each frame carries its own.
 """
 
 from __future__ import annotations
@@ -22,6 +26,22 @@ LOOK_CHANNELS = ("root_pos", "root_rot6d", "root_lin_vel", "root_ang_vel", "root
                  "joint_rot6d", "local_pos", "global_pos")  # fmt: skip
 LOOK_INDEX = torch.tensor([i for name in LOOK_CHANNELS for i in LAYOUT.indices(name)])
 LOOK_SIZE = len(LOOK_INDEX)
+
+
+def _mask_blocks() -> tuple[tuple[int, int, int], ...]:
+    """(start, count, width) runs of LOOK_INDEX whose mask collapses to `count` bits of `width` values each:
+    width 1 for the root channels' values, the per-body width for per-body channels."""
+    blocks, start = [], 0
+    for name in LOOK_CHANNELS:
+        shape = LAYOUT.channel(name).shape
+        count, width = (shape[0], shape[1]) if len(shape) == 2 else (int(np.prod(shape)), 1)
+        blocks.append((start, count, width))
+        start += count * width
+    return tuple(blocks)
+
+
+MASK_BLOCKS = _mask_blocks()
+MASK_BITS = sum(count for _, count, _ in MASK_BLOCKS)
 POSE_SIZE = 1 + 6 + 3 + 3 + LAYOUT.channel("joint_rot6d").size + LAYOUT.channel("local_pos").size + 28
 
 
@@ -43,7 +63,13 @@ def pose_feature_indices(bodies: tuple[str, ...], root: bool) -> list[int]:
 
 def lookahead_size(horizon: int) -> int:
     """Length of the lookahead part for H = horizon frames."""
-    return horizon * 2 * LOOK_SIZE
+    return horizon * (LOOK_SIZE + MASK_BITS)
+
+
+def mask_bits(given: torch.Tensor) -> torch.Tensor:
+    """Mask bits (..., MASK_BITS) of a LOOK_INDEX mask (..., LOOK_SIZE): a bit is set when any of its values is."""
+    lead = given.shape[:-1]
+    return torch.cat([given[..., s : s + c * w].reshape(*lead, c, w).any(-1) for s, c, w in MASK_BLOCKS], dim=-1)
 
 
 def _rotate_xy(v: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
@@ -93,7 +119,7 @@ def pose_features(frames: torch.Tensor) -> torch.Tensor:
 
 
 def lookahead_features(current: torch.Tensor, window: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Lookahead observation (N, H · 2 · LOOK_SIZE) of directive frames window (N, H, F) with masks (N, H, F),
+    """Lookahead observation (N, H · (LOOK_SIZE + MASK_BITS)) of directive frames window (N, H, F) with masks (N, H, F),
     relative to the current simulated frames (N, F). Masked values are never read.
 
     The turn into the heading frame is the augmentation's yaw_frames (every world-frame x, y pair gathered into
@@ -107,4 +133,4 @@ def lookahead_features(current: torch.Tensor, window: torch.Tensor, mask: torch.
     picked = values[:, LOOK_INDEX].reshape(n, h, -1)
     given = mask[..., LOOK_INDEX]
     picked = torch.where(given, picked, torch.zeros((), dtype=picked.dtype))  # turned zeros stay zero
-    return torch.cat((picked, given.to(picked.dtype)), dim=-1).reshape(n, -1)
+    return torch.cat((picked, mask_bits(given).to(picked.dtype)), dim=-1).reshape(n, -1)

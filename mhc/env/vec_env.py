@@ -110,6 +110,8 @@ class HumanoidVecEnv:
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
         self._compiled = torch.compile(after_physics, dynamic=False) if config.compiled else None
+        if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right
+            warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
 
     def _after_physics(self, *args) -> dict[str, torch.Tensor]:
         """after_physics, compiled when the config asks for it; a machine where compiling fails (no C++

@@ -14,7 +14,7 @@ import torch
 
 from mhc.augment import MPlus, build_pairs, yaw_frames
 from mhc.env.actions import ActionMap, TorqueEstimate, dof_ranges
-from mhc.env.observations import LOOK_SIZE, POSE_SIZE, lookahead_features, pose_features
+from mhc.env.observations import LOOK_SIZE, MASK_BITS, POSE_SIZE, lookahead_features, pose_features
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeBatch, EpisodeSampler, FixedEpisodes
@@ -76,10 +76,28 @@ def test_observations_do_not_change_when_the_whole_world_turns(deepmimic_dataset
 
 def test_the_current_frame_as_its_own_lookahead_sits_at_the_origin(deepmimic_dataset):
     frame = deepmimic_dataset.get("humanoid3d_walk").frames[7:8]
-    out = lookahead_features(frame, frame[None], preset_mask("full")[None, None]).view(2, LOOK_SIZE)
-    root = out[0, :3]
+    values = lookahead_features(frame, frame[None], preset_mask("full")[None, None])[0, :LOOK_SIZE]
+    root = values[:3]
     assert torch.allclose(root[:2], torch.zeros(2), atol=1e-6) and root[2] == pytest.approx(float(frame[0, 2]))
-    assert torch.allclose(out[0, 15:17], torch.tensor([1.0, 0.0]), atol=1e-6)  # heading relative to itself
+    assert torch.allclose(values[15:17], torch.tensor([1.0, 0.0]), atol=1e-6)  # heading relative to itself
+
+
+@pytest.mark.parametrize(("preset", "expected"), [
+    # root bits: root_pos x y z, root_rot6d x6, root_lin_vel x y z, root_ang_vel x y z, heading cos sin
+    ("root", {2, 9, 10, 15, 16}),
+    # then 15 joint_rot6d bits, 15 local_pos bits and 15 global_pos bits, one per body in the spec's order
+    ("vr", {17 + 30 + spec.body_index(b) for b in ("head", "right_hand", "left_hand")}),
+    ("proprio", set(range(17 + 15))),
+    ("upper_body", {17 + k * 15 + spec.body_index(b) for k in (0, 1) for b in
+                    ("torso", "head", "right_upper_arm", "right_lower_arm", "right_hand", "left_upper_arm",
+                     "left_lower_arm", "left_hand")}),
+])  # fmt: skip
+def test_the_lookahead_mask_bits_are_one_per_root_value_and_one_per_body(deepmimic_dataset, preset, expected):
+    frames = deepmimic_dataset.get("humanoid3d_walk").frames[:2]
+    out = lookahead_features(frames[:1], frames[None, 1:], preset_mask(preset)[None, None])
+    assert out.shape[1] == LOOK_SIZE + MASK_BITS == LOOK_SIZE + 17 + 3 * 15
+    bits = out[0, LOOK_SIZE:]
+    assert set(torch.nonzero(bits).flatten().tolist()) == expected
 
 
 def test_masked_directive_values_never_reach_the_observation(deepmimic_dataset):
