@@ -150,26 +150,21 @@ class BulletWorld:
                 p.setJointMotorControl2(h.id, j, p.VELOCITY_CONTROL, force=0, physicsClientId=self.client)
 
     def reset(self, index: int, state: SimState, row: int = 0) -> None:
-        """Put humanoid `index` in row `row` of `state` (pose and velocities)."""
+        """Put humanoid `index` in row `row` of `state` (pose and velocities), with every joint's position and
+        velocity in one batched PyBullet reset."""
         h, c = self.humanoids[index], self.client
-        h.set_pose(state.root_pos[row] + self.offsets[index], state.root_quat[row], state.joint_quat[row])
-        # PyBullet's base velocity is that of the base COM: v_com = v_pelvis + ω × (R · com)
-        rot = np.asarray(p.getMatrixFromQuaternion(state.root_quat[row].tolist())).reshape(3, 3)
+        quat = state.root_quat[row]
+        rot = np.asarray(p.getMatrixFromQuaternion(quat.tolist())).reshape(3, 3)
+        com = rot @ h.base_com  # PyBullet places the base, and gives its velocity, at the pelvis COM
+        p.resetBasePositionAndOrientation(h.id, (state.root_pos[row] + self.offsets[index] + com).tolist(),
+                                          quat.tolist(), physicsClientId=c)  # fmt: skip
         omega = state.root_ang_vel[row]
-        v_com = state.root_lin_vel[row] + np.cross(omega, rot @ h.base_com)
+        v_com = state.root_lin_vel[row] + np.cross(omega, com)
         p.resetBaseVelocity(h.id, v_com.tolist(), omega.tolist(), physicsClientId=c)
-        col = 0
-        for b, j in zip(self.bodies, self.joints, strict=True):
-            if h.kind_of_body[b] == p.JOINT_SPHERICAL:
-                q = state.joint_quat[row, b].tolist()
-                p.resetJointStateMultiDof(
-                    h.id, j, q, targetVelocity=state.dof_vel[row, col : col + 3].tolist(), physicsClientId=c
-                )
-                col += 3
-            else:
-                angle = float(hinge_angle(state.joint_quat[row, b]))
-                p.resetJointState(h.id, j, angle, float(state.dof_vel[row, col]), physicsClientId=c)
-                col += 1
+        velocities = state.dof_vel[row].tolist()
+        p.resetJointStatesMultiDof(h.id, self.joints, self.pd_targets(state.joint_quat[row]),
+                                   targetVelocities=[velocities[a:b] for a, b in self._velocity_slices],
+                                   physicsClientId=c)  # fmt: skip
 
     def step(self, joint_targets: np.ndarray | None) -> None:
         """Advance one control step toward targets (N, J, 4) local quaternions; None = no torques (limp).
@@ -233,6 +228,8 @@ class BulletWorld:
         widths = [4 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]
         ends = np.cumsum(widths).tolist()
         self._target_slices = list(zip([0, *ends[:-1]], ends, strict=True))
+        dof_ends = np.cumsum([3 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]).tolist()
+        self._velocity_slices = list(zip([0, *dof_ends[:-1]], dof_ends, strict=True))
 
     def read_state(self, out: SimState | None = None, indices: np.ndarray | None = None) -> SimState:
         """Every humanoid's state (or only those in `indices`) as numpy arrays (N, ...), written into `out` when
