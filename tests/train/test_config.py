@@ -1,4 +1,5 @@
 import pytest
+import torch
 
 from mhc.train.config import config_from_dict, config_to_dict, load_config
 from tests.conftest import REPO
@@ -48,3 +49,33 @@ def test_the_configured_physics_reaches_the_env_and_goes_with_the_checkpoint(tmp
         trainer.close()
     physics = ControllerPolicy.from_checkpoint(str(tmp_path)).physics  # evaluate and play run in this physics
     assert (physics.actuator, physics.solver_iterations) == ("servo", 12)
+
+
+def test_training_with_two_env_workers_resumes_bit_for_bit(tmp_path):
+    """With workers > 1 the trainer's env is a ShardedVecEnv: each worker's env buffers, sampler and physics go
+    into the checkpoint and come back in its own process."""
+    from mhc.env.sharded import ShardedVecEnv
+    from mhc.train.trainer import Trainer
+
+    overrides = {"env.workers": 2, "env.envs_per_worker": 4, "env.p_fallen": 0.0, "ppo.minibatch": 64}
+    config = load_config(REPO / "configs" / "smoke.yaml", overrides)
+    straight = Trainer(config, tmp_path, tensorboard=False)
+    try:
+        assert isinstance(straight.env, ShardedVecEnv)
+        for _ in range(2):
+            straight.iterate()
+        straight.save()
+        for _ in range(2):
+            straight.iterate()
+        resumed = Trainer(config, tmp_path, resume=True, tensorboard=False)
+        try:
+            for _ in range(2):
+                resumed.iterate()
+            assert resumed.samples == straight.samples
+            assert torch.equal(resumed.obs, straight.obs)
+            for key, value in straight.controller.state_dict().items():
+                assert torch.equal(resumed.controller.state_dict()[key], value), key
+        finally:
+            resumed.close()
+    finally:
+        straight.close()
