@@ -190,11 +190,6 @@ class HumanoidVecEnv:
         ids = torch.arange(self.num_envs) if env_ids is None else env_ids
         return observation(self.frames[ids], self.directive, self.mask, ids, self.t[ids], self.config.horizon)
 
-    def current_targets(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Directive frames (N, F) and masks (N, F) at each env's t."""
-        rows = torch.arange(self.num_envs)
-        return self.directive[rows, self.t], self.mask[rows, self.t]
-
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 
     _BUFFERS = ("directive", "mask", "last_frame", "t", "frames", "prev_action", "terminate_on_fall", "fallen_start")
