@@ -7,9 +7,9 @@ lookahead (N, H · (LOOK_SIZE + MASK_BITS)): for each of the H frames the direct
 current humanoid's heading frame (positions relative to its root in the plane, heights kept), masked entries
 zeroed, followed by the frame's mask bits (1 = given): one per root value, and one per body of each per-body
 channel (a body's 6D rotation or position is given or hidden as a whole by every preset, joint mask and converter;
-a partly given body counts as given, its hidden values zero). Per-value bits would be 197 instead of 62 and
-make the observation 4,116 values instead of 2,766, most of the learner's first-layer cost. Masks may change per
-frame (video occlusion), so each frame carries its own.
+a partly given body counts as given, its hidden values zero). Per-value bits (197 a frame) made the observation
+4,116 values instead of 2,766, and the controller's and critic's first layers, the learner's largest, grow with
+it. Masks may change per frame (video occlusion), so each frame carries its own.
 """
 
 from __future__ import annotations
