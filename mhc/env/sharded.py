@@ -5,7 +5,8 @@ source, and writes its rows of every step output into one shared-memory block.
 Compared with HumanoidVecEnv(workers=P), where the workers run only PyBullet and the caller runs the env logic of
 all envs after the physics, the env logic here runs in parallel on the workers' cores instead of serially in the
 caller (see docs/architecture.md for the figures). The price: one episode source per worker (for training,
-samplers with their own seeds), and the dataset held once per worker.
+samplers with their own seeds), and the dataset held once per worker. Per-env settings apply per worker: with
+no_termination_fraction, the last envs of each worker never end on a fall.
 """
 
 from __future__ import annotations
