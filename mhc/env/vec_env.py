@@ -110,8 +110,10 @@ class HumanoidVecEnv:
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
         self._compiled = torch.compile(after_physics, dynamic=False) if config.compiled else None
-        if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right
+        if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
+            # and inductor's own deprecation notice is not the user's to act on
             warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
+            warnings.filterwarnings("ignore", message="`torch._prims_common.check` is deprecated")
 
     def _after_physics(self, *args) -> dict[str, torch.Tensor]:
         """after_physics, compiled when the config asks for it; a machine where compiling fails (no C++
