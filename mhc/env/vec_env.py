@@ -87,8 +87,9 @@ def after_physics(state: tuple, contacts, directive, mask, t, action, prev_actio
 
 
 class HumanoidVecEnv:
-    """num_envs humanoids over `workers` physics processes; episodes come from `source.sample(k)`
-    (an EpisodeSampler, or anything returning an EpisodeBatch)."""
+    """num_envs humanoids over `workers` physics processes (the env logic stays in this process; see
+    mhc.env.sharded for whole envs in workers); episodes come from `source.sample(k)` (an EpisodeSampler, or
+    anything returning an EpisodeBatch)."""
 
     def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
         self.num_envs, self.source, self.config = num_envs, source, config

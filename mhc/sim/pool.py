@@ -1,8 +1,9 @@
 """Physics for many envs: P worker processes, each a BulletWorld of N humanoids, exchanging through shared memory.
 
-The trainer's process keeps every env's logic (observations, rewards, resets) batched in torch; workers only
-run PyBullet: reset some humanoids to given states, step all toward given targets, and write back the state and
-ground contacts. With workers=1 the world lives in the calling process (no copies, no processes).
+The calling env keeps every env's logic (observations, rewards, resets) batched in torch; workers only run
+PyBullet: reset some humanoids to given states, step all toward given targets, and write back the state and
+ground contacts. With workers=1 the world lives in the calling process (no copies, no processes). Training with
+several workers uses mhc.env.sharded instead, which moves the env logic into the workers too.
 """
 
 from __future__ import annotations
