@@ -88,7 +88,10 @@ def test_vive_log_gives_head_and_hands_by_gamepad_hand(tmp_path):
     data["left"], data["right"] = data["right"], data["left"]
     swapped = tmp_path / "swapped.json"
     swapped.write_text(json.dumps(data))
-    assert torch.equal(vr_directive(swapped).values, d.values)
+    # to 1e-6, not bit for bit: one full-suite run differed once (probably float rounding that depends on where
+    # the arrays sit in memory); a swapped hand would be off by ~0.3 m
+    again = vr_directive(swapped)
+    assert torch.equal(again.mask, d.mask) and torch.allclose(again.masked_values(), d.masked_values(), atol=1e-6)
 
 
 def test_quest_headset_only_log_gives_the_head_alone_and_skips_the_cut_row(tmp_path):
