@@ -4,6 +4,7 @@ attached by its workers), and a command receive that stays awake through short g
 from __future__ import annotations
 
 import itertools
+import multiprocessing as mp
 import os
 import time
 from multiprocessing import shared_memory
@@ -42,12 +43,30 @@ class SharedArrays:
             self.shm.unlink()
 
 
-def start_quietly(process) -> None:
-    """Start a spawned worker with its stdout and stderr on /dev/null (it inherits the descriptors as they are
-    at the start), so PyBullet's import banner and URDF warnings in the worker stay out of the caller's --json
-    output; the worker reports its errors through its pipe."""
+def spawn_worker(target, *args):
+    """Start target(conn, *args) in a spawned process (no fork of the caller's torch threads); returns (process,
+    conn), the caller's end of its pipe. The worker starts with its stdout and stderr on /dev/null (it inherits the
+    descriptors as they are at the start), so PyBullet's import banner and URDF warnings in the worker stay out of
+    the caller's --json output; workers report their errors through their pipes."""
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    process = ctx.Process(target=target, args=(child, *args), daemon=True)
     with silenced_output():
         process.start()
+    return process, parent
+
+
+def stop_workers(conns: list, procs: list, message, timeout: float) -> None:
+    """Send each worker its close message, wait up to `timeout` s for each, and terminate the ones still alive."""
+    for conn in conns:
+        try:
+            conn.send(message)
+        except (BrokenPipeError, OSError):
+            pass
+    for proc in procs:
+        proc.join(timeout=timeout)
+        if proc.is_alive():
+            proc.terminate()
 
 
 def split_rows(count: int, workers: int) -> list[slice]:

@@ -11,14 +11,13 @@ no_termination_fraction, the last envs of each worker never end on a fall.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import pickle
 
 import numpy as np
 import torch
 
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
-from mhc.ipc import SharedArrays, receive, split_rows, start_quietly
+from mhc.ipc import SharedArrays, receive, spawn_worker, split_rows, stop_workers
 
 
 def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -89,16 +88,13 @@ class ShardedVecEnv:
         self.shared = SharedArrays(_shapes(num_envs, self.observation_size))
         self.rows = split_rows(num_envs, workers)
         self.procs, self.conns, self._blowups = [], [], [0] * workers
-        ctx = mp.get_context("spawn")  # no fork of the caller's torch threads
         for rows, source in zip(self.rows, sources, strict=True):
-            parent, child = ctx.Pipe()
             # plain pickle: multiprocessing's own would pass tensors as shared file descriptors, which breaks on
             # empty storages and ties the worker's dataset to the caller's lifetime
-            proc = ctx.Process(target=_worker_main, args=(child, self.shared.name, self.shared.shapes, rows,
-                                                          pickle.dumps(source), config), daemon=True)  # fmt: skip
-            start_quietly(proc)
+            proc, conn = spawn_worker(_worker_main, self.shared.name, self.shared.shapes, rows, pickle.dumps(source),
+                                      config)  # fmt: skip
             self.procs.append(proc)
-            self.conns.append(parent)
+            self.conns.append(conn)
         failed = [e for e in (self._started(conn) for conn in self.conns) if e is not None]
         if failed:
             self.close()
@@ -169,15 +165,7 @@ class ShardedVecEnv:
 
     def close(self) -> None:
         """Stop the workers and free the shared memory."""
-        for conn in self.conns:
-            try:
-                conn.send(("close", None))
-            except (BrokenPipeError, OSError):
-                pass
-        for proc in self.procs:
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.terminate()
+        stop_workers(self.conns, self.procs, ("close", None), timeout=10)
         self.procs, self.conns = [], []
         if self.shared is not None:
             self.shared.close()

@@ -8,13 +8,12 @@ several workers uses mhc.env.sharded instead, which moves the env logic into the
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from dataclasses import fields
 
 import numpy as np
 
 from mhc.humanoid import spec
-from mhc.ipc import SharedArrays, split_rows, start_quietly
+from mhc.ipc import SharedArrays, spawn_worker, split_rows, stop_workers
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state
 
 _J, _D = spec.NUM_BODIES, spec.NUM_DOFS
@@ -99,14 +98,10 @@ class PhysicsPool:
         if workers == 1:
             self.world = BulletWorld(num_envs, config)
         else:
-            ctx = mp.get_context("spawn")  # no fork of the trainer's torch threads
             for rows in self.rows:
-                parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker_main, args=(child, self.buffers.name, num_envs, rows, config),
-                                   daemon=True)  # fmt: skip
-                start_quietly(proc)
+                proc, conn = spawn_worker(_worker_main, self.buffers.name, num_envs, rows, config)
                 self.procs.append(proc)
-                self.conns.append(parent)
+                self.conns.append(conn)
         self.state = self.buffers.state("state")
         self.contacts = self.buffers.arrays["contacts"]
 
@@ -159,15 +154,7 @@ class PhysicsPool:
         if self.world is not None:
             self.world.close()
             self.world = None
-        for conn in self.conns:
-            try:
-                conn.send("close")
-            except (BrokenPipeError, OSError):
-                pass
-        for proc in self.procs:
-            proc.join(timeout=5)
-            if proc.is_alive():
-                proc.terminate()
+        stop_workers(self.conns, self.procs, "close", timeout=5)
         self.procs, self.conns = [], []
         if self.buffers is not None:
             self.buffers.close()
