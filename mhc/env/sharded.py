@@ -143,12 +143,11 @@ class ShardedVecEnv:
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 
     def state_dict(self, scratch_prefix: str) -> dict:
-        """Every worker's env state; "physics" lists all workers' world snapshots, in worker order."""
+        """Every worker's env state; "physics" lists the workers' world snapshots (each worker's env runs its
+        world in its own process: one snapshot each), in worker order."""
         shards = self._run("state_dict", [f"{scratch_prefix}.shard{k}" for k in range(len(self.conns))])
         physics = [blob for shard in shards for blob in shard["physics"]]
-        counts = [len(shard["physics"]) for shard in shards]
-        rest = [{k: v for k, v in shard.items() if k != "physics"} for shard in shards]
-        return {"physics": physics, "physics_counts": counts, "shards": rest}
+        return {"physics": physics, "shards": [{k: v for k, v in s.items() if k != "physics"} for s in shards]}
 
     def load_state_dict(self, state: dict, scratch_prefix: str) -> None:
         """Restore a state_dict of a ShardedVecEnv with the same num_envs, workers and config."""
@@ -156,11 +155,10 @@ class ShardedVecEnv:
         if shards is None or len(shards) != len(self.conns):
             found = "none" if shards is None else len(shards)
             raise ValueError(f"snapshot of {found} env workers, this env has {len(self.conns)}")
-        ends = np.cumsum(state["physics_counts"])
-        arguments = []
-        for k, (shard, end, count) in enumerate(zip(shards, ends, state["physics_counts"], strict=True)):
-            physics = state["physics"][end - count : end]
-            arguments.append(({**shard, "physics": physics}, f"{scratch_prefix}.shard{k}"))
+        if len(state["physics"]) != len(shards):
+            raise ValueError(f"snapshot of {len(shards)} env workers holds {len(state['physics'])} world snapshots")
+        arguments = [({**shard, "physics": [blob]}, f"{scratch_prefix}.shard{k}")
+                     for k, (shard, blob) in enumerate(zip(shards, state["physics"], strict=True))]  # fmt: skip
         self._blowups = self._run("load_state_dict", arguments)
 
     def close(self) -> None:

@@ -81,4 +81,4 @@ def test_sharded_env_reports_worker_errors_and_bad_snapshots(deepmimic_dataset, 
         with pytest.raises(RuntimeError, match="env worker failed: ValueError: directive of 120 frames"):
             env.reset()
         with pytest.raises(ValueError, match="snapshot of 3 env workers, this env has 2"):
-            env.load_state_dict({"shards": [{}, {}, {}], "physics": [], "physics_counts": []}, str(tmp_path / "x"))
+            env.load_state_dict({"shards": [{}, {}, {}], "physics": []}, str(tmp_path / "x"))
