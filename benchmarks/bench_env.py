@@ -136,10 +136,10 @@ def main() -> None:
     physics = PhysicsConfig(actuator=args.actuator)
     bare = {n: bare_loop(n, args.seconds, physics) for n in (1, 4, 16, 64)}
     own = {n: bare_loop(n, args.seconds, physics, clients=n) for n in (4, 16, 64)}
+    config = EnvConfig(compiled=args.compiled, physics=physics)
     for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
         for n in (1, 4, 16, 64):
             for mode in modes:
-                config = EnvConfig(compiled=args.compiled, physics=physics)
                 rate, resets = env_loop(samplers, n, workers, args.seconds, config, mode)
                 per_core = rate / workers
                 print(f"{workers:>2} {n:>8} {mode:>10} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} "

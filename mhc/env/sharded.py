@@ -39,8 +39,7 @@ def _serve(env: HumanoidVecEnv, arrays: dict, rows: slice, command: str, argumen
         _write(arrays, rows, {"obs": env.reset()})
     elif command == "step":
         obs, reward, done, info = env.step(torch.from_numpy(arrays["action"][rows]))
-        _write(arrays, rows, {"obs": obs, "reward": reward, "done": done})
-        _write(arrays, rows, {name: info[name] for name in arrays if name in info})
+        _write(arrays, rows, {"obs": obs, "reward": reward, "done": done, **{k: info[k] for k in arrays if k in info}})
     elif command == "state_dict":
         return env.state_dict(argument)
     elif command == "load_state_dict":
