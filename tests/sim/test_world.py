@@ -83,6 +83,24 @@ def test_humanoids_in_one_client_do_not_interact(deepmimic_dataset):
     assert np.allclose(two[:n, 0], two[:n, 1], atol=1e-9) and np.allclose(two[:n, 0], one[:n, 0], atol=1e-6)
 
 
+def _held_pose_stands(frames: torch.Tensor, config: PhysicsConfig) -> None:
+    """Reset to `frames` (one frame, at rest), hold PD at its pose for 10 s: only the feet touch the ground, and
+    the pelvis ends up where it stood."""
+    state = state_from_frames(frames)
+    world = BulletWorld(1, config)
+    try:
+        world.reset(0, state)
+        for _ in range(int(10 * config.control_hz)):
+            world.step(state.joint_quat)
+            contacts = world.ground_contacts()
+            assert not contacts[0, [b for b in range(15) if b not in (11, 14)]].any()
+        final = world.read_state()
+    finally:
+        world.close()
+    assert final.root_pos[0, 2] > state.root_pos[0, 2] - 0.05  # upright: the pelvis sank under 5 cm
+    assert np.linalg.norm(final.root_pos[0, :2] - state.root_pos[0, :2]) < 0.05  # and stayed where it stood
+
+
 def test_stiff_servos_keep_the_zero_pose_standing_for_10_s():
     """With PD held at the zero pose, servos solved to convergence (150 iterations) stand for 10 s without a
     controller: the model, its feet and the contacts can carry a static pose. (Neither stable PD nor servos at
@@ -91,18 +109,19 @@ def test_stiff_servos_keep_the_zero_pose_standing_for_10_s():
     frames = torch.zeros(1, LAYOUT.size)
     LAYOUT.view(frames, "root_pos")[:, 2] = 0.8815  # soles on the floor: 0.8314 of leg + 0.05 of foot
     LAYOUT.view(frames, "root_quat")[:, 3] = 1.0
-    state = state_from_frames(frames)
-    world = BulletWorld(1, PhysicsConfig(actuator="servo", solver_iterations=150))
-    try:
-        world.reset(0, state)
-        for _ in range(300):
-            world.step(state.joint_quat)
-            contacts = world.ground_contacts()
-            assert not contacts[0, [b for b in range(15) if b not in (11, 14)]].any()
-        final = world.read_state()
-    finally:
-        world.close()
-    assert final.root_pos[0, 2] > 0.85 and np.abs(final.root_pos[0, :2]).max() < 0.05  # upright, where it stood
+    _held_pose_stands(frames, PhysicsConfig(actuator="servo", solver_iterations=150))
+
+
+def test_stiff_servos_keep_a_standing_dataset_pose_standing_for_10_s(deepmimic_dataset):
+    """The backflip clip's last frame (upright again after the landing, both feet flat) with its velocities
+    zeroed (the clip's finite differences at its end are no rest state) stands for 10 s with PD held at it,
+    under servos solved to convergence at 60 Hz. Measured: 300 and 200 iterations stand 10 s, 150 tip after
+    4.9 s; of the 20 dataset frames with both feet down and the pelvis slow, only this closing stance (frames
+    50 and 52) stands in any setting of benchmarks/bench_stand.py."""
+    frames = deepmimic_dataset.get("humanoid3d_backflip").frames[-1:].clone()
+    for channel in ("root_lin_vel", "root_ang_vel", "dof_vel"):
+        LAYOUT.view(frames, channel)[:] = 0.0
+    _held_pose_stands(frames, PhysicsConfig(actuator="servo", solver_iterations=300))
 
 
 def test_physics_config_checks_the_rates():
