@@ -72,9 +72,9 @@ class ModelConfig:
 
 @dataclass
 class PPOConfig:
-    """rollout: control steps per env per iteration; bf16: run the update's matmuls in bfloat16 autocast. Off by
-    default: with σ = 0.055 bf16-rounded action means (|mean| ~0.4) moved PPO's ratio by 16-18 % on average at
-    unchanged weights and clipped 30-34 % of the samples (measured, docs/architecture.md)."""
+    """rollout: control steps per env per iteration; bf16: run the update's forward and backward passes in
+    bfloat16 autocast (2.7x faster at batch 1,024 on this CPU's AMX unit), with the ratio's baseline
+    log-probabilities recomputed in bf16 first (mhc.train.ppo.behaviour_log_probs); the rollout stays fp32."""
 
     gamma: float = 0.99
     lam: float = 0.95
@@ -94,7 +94,8 @@ class AMPConfig:
     """window: frames per discriminator input; replay: windows kept of the controller's past; batch: windows
     per side per discriminator step; steps: discriminator steps per iteration; clamp_reward: floor the total
     reward at 0, as a negative step reward with early termination teaches the controller to fall sooner;
-    energy_weight: scales the energy cost c (1 = the paper's 0.01 |Δa| + 0.0002 |τ|)."""
+    energy_weight: scales the energy cost c (1 = the paper's 0.01 |Δa| + 0.0002 |τ|); bf16: score and train
+    the discriminators in bfloat16 autocast."""
 
     window: int = 10
     lr: float = 1e-5
@@ -108,6 +109,7 @@ class AMPConfig:
     style_weight: float = 0.5
     clamp_reward: bool = True
     energy_weight: float = 1.0
+    bf16: bool = False
 
 
 @dataclass

@@ -49,6 +49,24 @@ def compute_gae(rollout: Rollout, last_value: torch.Tensor, gamma: float, lam: f
     return advantages, advantages + rollout.values
 
 
+def _autocast(device: torch.device, enabled: bool):
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled)
+
+
+@torch.no_grad()
+def behaviour_log_probs(controller: Controller, obs: torch.Tensor, actions: torch.Tensor, chunk: int) -> torch.Tensor:
+    """log π_old(a | s) recomputed with the update's bf16 forward pass, before its first step.
+
+    With σ = 0.055, bf16's rounding of the action means (~1e-3 at |mean| ~0.4) moves a log-probability summed
+    over 28 DoF by ~0.15, so a ratio against the rollout's fp32 log-probs starts 16-18 % off 1 at unchanged
+    weights and a third of the samples clip. Against this baseline the first ratio is 1 and clipping measures
+    only the update's own steps. The gradient hardly changes: the rounding is ~3 % of σ per DoF, and the
+    surrogate's gradient at ratio 1 points the same way as fp32's (cosine 0.9988 measured at |mean| 0.4)."""
+    with _autocast(obs.device, True):
+        means = [controller(obs[i : i + chunk]) for i in range(0, obs.shape[0], chunk)]
+    return controller.log_prob(torch.cat(means).float(), actions)
+
+
 def ppo_update(controller: Controller, critic: Critic, norm: RunningNorm, optimizer: torch.optim.Optimizer,
                rollout: Rollout, advantages: torch.Tensor, returns: torch.Tensor, config, generator: torch.Generator,
                autocast: bool = False) -> dict:  # fmt: skip
@@ -60,13 +78,15 @@ def ppo_update(controller: Controller, critic: Critic, norm: RunningNorm, optimi
                                                             returns, rollout.weight))  # fmt: skip
     keep = torch.nonzero(weight > 0).squeeze(1).cpu()
     size = keep.shape[0]
+    if autocast:  # the ratio's baseline under the update's own numerics (see behaviour_log_probs)
+        old_logp = behaviour_log_probs(controller, obs, actions, config.minibatch)
     stats = {"policy_loss": 0.0, "value_loss": 0.0, "bound_loss": 0.0, "clip_fraction": 0.0, "kl": 0.0}
     steps = 0
     for _ in range(config.epochs):
         order = keep[torch.randperm(size, generator=generator)]
         for start in range(0, size, config.minibatch):
             idx = order[start : start + config.minibatch]
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=autocast):
+            with _autocast(device, autocast):
                 mean = controller(obs[idx])
                 value = critic(obs[idx])
             mean, value = mean.float(), value.float()

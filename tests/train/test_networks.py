@@ -3,8 +3,9 @@ import torch
 from mhc.env.observations import POSE_SIZE, pose_feature_indices
 from mhc.humanoid import spec
 from mhc.train.amp import PARTS, PartDiscriminators, ReplayBuffer, style_reward
-from mhc.train.networks import RunningNorm
-from mhc.train.ppo import Rollout, compute_gae
+from mhc.train.config import PPOConfig
+from mhc.train.networks import Controller, Critic, RunningNorm
+from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 
 def test_pose_feature_parts_cover_the_pose_once():
@@ -76,3 +77,36 @@ def test_replay_buffer_wraps_and_round_trips():
     other = ReplayBuffer(5, 2)
     other.load_state_dict(buf.state_dict())
     assert torch.equal(other.data, buf.data) and other.next == buf.next
+
+
+def test_bf16_update_measures_its_ratio_against_its_own_numerics():
+    """At unchanged weights PPO's ratio must be 1. A bf16 forward pass rounds action means of |mean| ~0.4 by
+    ~1e-3, which with σ = 0.055 over 28 DoF moves the ratio against the rollout's fp32 log-probabilities by
+    ~16 % and clips a third of the samples; the bf16 update therefore recomputes its baseline first."""
+    torch.manual_seed(0)
+    obs_size = POSE_SIZE + 300
+    controller, critic = Controller(obs_size, [64], [64, 64], -2.9), Critic(obs_size, [64], [64, 64])
+    with torch.no_grad():
+        controller.net.head[-1].weight.normal_(0.0, 0.1)
+        controller.net.head[-1].bias.fill_(0.4)
+    steps, n = 4, 256
+    rollout = Rollout.empty(steps, n, obs_size, spec.NUM_DOFS)
+    rollout.obs.normal_()
+    rollout.weight.fill_(1.0)
+    rollout.rewards.normal_()
+    norm = RunningNorm(obs_size)
+    with torch.no_grad():
+        mean = controller(norm(rollout.obs.flatten(0, 1)))
+        actions = controller.sample(mean)
+        rollout.actions[:] = actions.reshape(steps, n, -1)
+        rollout.log_probs[:] = controller.log_prob(mean, actions).reshape(steps, n)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            rounded = controller(norm(rollout.obs.flatten(0, 1))).float()
+    drift = torch.exp(controller.log_prob(rounded, actions) - rollout.log_probs.flatten()) - 1
+    assert drift.abs().mean() > 0.05  # the rounding this guards against is real at these means
+    advantages, returns = compute_gae(rollout, torch.zeros(n), 0.99, 0.95)
+    optimizer = torch.optim.Adam([*controller.parameters(), *critic.parameters()], lr=0.0)
+    config = PPOConfig(epochs=1, minibatch=256)
+    stats = ppo_update(controller, critic, norm, optimizer, rollout, advantages, returns, config,
+                       torch.Generator().manual_seed(0), autocast=True)  # fmt: skip
+    assert stats["clip_fraction"] == 0.0 and abs(stats["kl"]) < 1e-6
