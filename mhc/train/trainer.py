@@ -180,7 +180,7 @@ class Trainer:
     def iterate(self) -> dict:
         """One rollout, discriminator and PPO update; returns the iteration's scalars (also logged by the caller)."""
         t0 = time.perf_counter()
-        rollout, windows, valid, stats = self._rollout()
+        rollout, windows, valid, timeouts, stats = self._rollout()
         t1 = time.perf_counter()
         c = self.config
         style, disc_stats = self._style_and_discriminator(windows, valid)
@@ -189,8 +189,7 @@ class Trainer:
                                          c.amp.tracking_weight, c.amp.style_weight)  # fmt: skip
         if c.amp.clamp_reward:  # measured: unclamped, episodes on the walk fell from 24 to 9 steps in 128k samples
             rollout.rewards.clamp_(min=0.0)
-        with torch.no_grad():
-            last_value = self.critic(self.obs_norm(self.obs.to(self.device))).cpu()
+        last_value = self._values(rollout, timeouts)
         advantages, returns = compute_gae(rollout, last_value, c.ppo.gamma, c.ppo.lam)
         ppo_stats = ppo_update(self.controller, self.critic, self.obs_norm, self.optimizer, rollout, advantages,
                                returns, c.ppo, self.generator, autocast=c.ppo.bf16)  # fmt: skip
@@ -214,6 +213,7 @@ class Trainer:
         tracking, energy = torch.zeros(steps, n), torch.zeros(steps, n)
         sums = dict.fromkeys(REWARD_TERMS, 0.0)
         ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
+        timeouts = []  # (step, envs, final observations) of the episodes that timed out
         obs = self.obs
         for t in range(steps):
             normed = self.obs_norm(obs.to(self.device))
@@ -221,16 +221,14 @@ class Trainer:
             action = self.controller.sample(mean, self.generator)
             rollout.obs[t], rollout.actions[t] = obs, action.cpu()
             rollout.log_probs[t] = self.controller.log_prob(mean, action).cpu()
-            rollout.values[t] = self.critic(normed).cpu()
             action = action.cpu()
             obs, _, done, info = env.step(action)
             windows[t] = self.history.push(info["final_obs"][:, :POSE_SIZE])
             tracking[t], energy[t] = info["tracking"], info["energy"]
             rollout.done[t] = done.float()
             rollout.weight[t] = (~info["invalid"]).float()
-            timeout = info["timeout"]
-            if timeout.any():
-                rollout.bootstrap[t, timeout] = self.critic(self.obs_norm(info["final_obs"][timeout].to(self.device))).cpu()
+            if info["timeout"].any():
+                timeouts.append((t, info["timeout"], info["final_obs"][info["timeout"]]))
             for k in REWARD_TERMS:
                 sums[k] += float(info[k].mean())
             self._count_episodes(done, info, tracking[t], ended)
@@ -244,7 +242,26 @@ class Trainer:
             stats["episode_tracking_return"] = float(np.mean(ended["returns"]))
             stats["fall_rate"] = ended["falls"] / ended["episodes"]
         stats["tracking_steps"], stats["energy_steps"] = tracking, energy
-        return rollout, windows, rollout.weight > 0, stats
+        return rollout, windows, rollout.weight > 0, timeouts, stats
+
+    @torch.no_grad()
+    def _values(self, rollout: Rollout, timeouts: list) -> torch.Tensor:
+        """The critic's values of the rollout's observations, of the timed-out episodes' final observations
+        (their bootstrap values) and of the current observations (returned), in batches of ppo.minibatch after
+        the rollout: one large matmul per layer instead of one per step. The critic and the normaliser do not
+        change during a rollout, so these are the values the rollout's steps saw."""
+        c = self.config.ppo
+        obs = torch.cat((rollout.obs.flatten(0, 1), *(final for _, _, final in timeouts), self.obs))
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16):
+            values = torch.cat([self.critic(self.obs_norm(obs[i : i + c.minibatch].to(self.device))).float().cpu()
+                                for i in range(0, obs.shape[0], c.minibatch)])  # fmt: skip
+        steps = rollout.values.numel()
+        rollout.values[:] = values[:steps].reshape(rollout.values.shape)
+        start = steps
+        for t, envs, final in timeouts:
+            rollout.bootstrap[t, envs] = values[start : start + final.shape[0]]
+            start += final.shape[0]
+        return values[start:]
 
     def _count_episodes(self, done, info, tracking, ended) -> None:
         self.episodes.returns += tracking
@@ -266,9 +283,9 @@ class Trainer:
     def _style_and_discriminator(self, windows: torch.Tensor, valid: torch.Tensor):
         """Style rewards (T, N) of the rollout's windows under the current discriminators, then their update."""
         c = self.config.amp
-        with torch.no_grad():
+        with torch.no_grad(), self._disc_autocast():
             logits = self.disc(self._normalise_windows(windows.flatten(0, 1)))
-            style = style_reward(logits).reshape(windows.shape[:2]).cpu()
+            style = style_reward(logits.float()).reshape(windows.shape[:2]).cpu()
         fresh = windows[valid]
         stats: dict = {}
         for _ in range(c.steps if fresh.shape[0] else 0):
@@ -279,13 +296,17 @@ class Trainer:
             if self.replay.count:
                 negative = torch.cat((negative, self.replay.sample(half, self.generator)))
             positive = self.demo.sample(c.batch, self.generator)
-            loss, stats = discriminator_loss(self.disc, self._normalise_windows(positive),
-                                             self._normalise_windows(negative), c.grad_penalty, c.logit_reg)  # fmt: skip
+            with self._disc_autocast():
+                loss, stats = discriminator_loss(self.disc, self._normalise_windows(positive),
+                                                 self._normalise_windows(negative), c.grad_penalty, c.logit_reg)  # fmt: skip
             self.disc_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.disc_optimizer.step()
         self.replay.add(fresh)
         return style, stats
+
+    def _disc_autocast(self):
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.amp.bf16)
 
     # -- checkpoints ----------------------------------------------------------------------------------------
 
