@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mhc.train.networks import Controller, Critic, RunningNorm
+from mhc.train.networks import Controller, Critic
 
 
 @dataclass
@@ -67,12 +67,12 @@ def behaviour_log_probs(controller: Controller, obs: torch.Tensor, actions: torc
     return controller.log_prob(torch.cat(means).float(), actions)
 
 
-def ppo_update(controller: Controller, critic: Critic, norm: RunningNorm, optimizer: torch.optim.Optimizer,
+def ppo_update(controller: Controller, critic: Critic, obs: torch.Tensor, optimizer: torch.optim.Optimizer,
                rollout: Rollout, advantages: torch.Tensor, returns: torch.Tensor, config, generator: torch.Generator,
                autocast: bool = False) -> dict:  # fmt: skip
-    """Epochs of minibatch steps of the clipped surrogate + value loss + action-bound loss; mean statistics."""
-    device = norm.mean.device
-    obs = norm(rollout.obs.flatten(0, 1).to(device))
+    """Epochs of minibatch steps of the clipped surrogate + value loss + action-bound loss; mean statistics.
+    obs: the rollout's observations, normalised and flattened (T·N, O), on the learner's device."""
+    device = obs.device
     flat = lambda x: x.flatten(0, 1).to(device)
     actions, old_logp, adv, ret, weight = (flat(x) for x in (rollout.actions, rollout.log_probs, advantages,
                                                             returns, rollout.weight))  # fmt: skip

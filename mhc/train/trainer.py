@@ -189,9 +189,10 @@ class Trainer:
                                          c.amp.tracking_weight, c.amp.style_weight)  # fmt: skip
         if c.amp.clamp_reward:  # measured: unclamped, episodes on the walk fell from 24 to 9 steps in 128k samples
             rollout.rewards.clamp_(min=0.0)
-        last_value = self._values(rollout, timeouts)
+        normed = self.obs_norm(rollout.obs.flatten(0, 1).to(self.device))
+        last_value = self._values(rollout, normed, timeouts)
         advantages, returns = compute_gae(rollout, last_value, c.ppo.gamma, c.ppo.lam)
-        ppo_stats = ppo_update(self.controller, self.critic, self.obs_norm, self.optimizer, rollout, advantages,
+        ppo_stats = ppo_update(self.controller, self.critic, normed, self.optimizer, rollout, advantages,
                                returns, c.ppo, self.generator, autocast=c.ppo.bf16)  # fmt: skip
         self.obs_norm.update(rollout.obs[rollout.weight > 0])
         t2 = time.perf_counter()
@@ -245,16 +246,15 @@ class Trainer:
         return rollout, windows, rollout.weight > 0, timeouts, stats
 
     @torch.no_grad()
-    def _values(self, rollout: Rollout, timeouts: list) -> torch.Tensor:
+    def _values(self, rollout: Rollout, normed: torch.Tensor, timeouts: list) -> torch.Tensor:
         """The critic's values of the rollout's observations, of the timed-out episodes' final observations
         (their bootstrap values) and of the current observations (returned), in batches of ppo.minibatch after
         the rollout: one large matmul per layer instead of one per step. The critic and the normaliser do not
         change during a rollout, so these are the values the rollout's steps saw."""
         c = self.config.ppo
-        obs = torch.cat((rollout.obs.flatten(0, 1), *(final for _, _, final in timeouts), self.obs))
+        last = self.obs_norm(torch.cat((*(final for _, _, final in timeouts), self.obs)).to(self.device))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16):
-            values = torch.cat([self.critic(self.obs_norm(obs[i : i + c.minibatch].to(self.device))).float().cpu()
-                                for i in range(0, obs.shape[0], c.minibatch)])  # fmt: skip
+            values = torch.cat([self.critic(x).float().cpu() for x in (*normed.split(c.minibatch), last)])
         steps = rollout.values.numel()
         rollout.values[:] = values[:steps].reshape(rollout.values.shape)
         start = steps

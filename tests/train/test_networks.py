@@ -107,6 +107,6 @@ def test_bf16_update_measures_its_ratio_against_its_own_numerics():
     advantages, returns = compute_gae(rollout, torch.zeros(n), 0.99, 0.95)
     optimizer = torch.optim.Adam([*controller.parameters(), *critic.parameters()], lr=0.0)
     config = PPOConfig(epochs=1, minibatch=256)
-    stats = ppo_update(controller, critic, norm, optimizer, rollout, advantages, returns, config,
+    stats = ppo_update(controller, critic, norm(rollout.obs.flatten(0, 1)), optimizer, rollout, advantages, returns, config,
                        torch.Generator().manual_seed(0), autocast=True)  # fmt: skip
     assert stats["clip_fraction"] == 0.0 and abs(stats["kl"]) < 1e-6
