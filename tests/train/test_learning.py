@@ -2,12 +2,13 @@
 reward of the controller (mean action, 8 fixed starts, 90 frames, no early termination) above the initial
 policy's.
 
-The run isolates the PPO learner: tracking reward only (style weight 0; the discriminators still train), lr 1e-3,
-8 epochs. Measured on the 2-core dev machine, 98 iterations (~2.5 min): seed 0 0.046 -> 0.070 (frames before the
-root drops below 0.6 m: 19.5 -> 27.3); seed 1 0.046 -> 0.049 (19.8 -> 22.1), so the effect varies a lot with
-the seed, and the test fixes seed 0. With the default mix (style 0.5, lr 3e-4, 4 epochs)
-the same budget moved it by less than 0.001, so that setting cannot show learning in 3 minutes. The margin
-asserted, 0.01, is about 40 % of the seed-0 rise; the run is deterministic for a torch build and thread count.
+The run isolates the PPO learner: tracking reward only (style weight 0; the discriminators still train), lr 3e-4,
+8 epochs, fp32. Measured on the 2-core dev machine, 98 iterations (~1.5 min), this stop's code: seed 0 0.0456 ->
+0.0633, seed 1 0.0460 -> 0.0587, seed 2 0.0462 -> 0.0581 (rises of 0.018, 0.013, 0.012). At lr 1e-3 (this
+test's setting until the normaliser's arithmetic changed) the rises were 0.009, 0.007 and -0.002 for seeds 0, 1
+and 2, with KL > 1 per iteration: too aggressive to be reproducible across code changes. The margin asserted, 0.01, is below
+the smallest rise of the three seeds and about 55 % of seed 0's; the run is deterministic for a torch build and
+thread count. With the default mix (style 0.5) the same budget moves it by under 0.001.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from tests.conftest import REPO
 WALK_ONLY = {
     "data.clips": ["humanoid3d_walk"], "env.envs_per_worker": 32, "env.masks": False, "env.p_fallen": 0.0,
     "env.no_termination_fraction": 0.0, "model.encoder": [128], "model.policy": [128, 128],
-    "model.critic": [128, 128], "model.discriminator": [128], "ppo.rollout": 32, "ppo.epochs": 8, "ppo.lr": 1e-3,
+    "model.critic": [128, 128], "model.discriminator": [128], "ppo.rollout": 32, "ppo.epochs": 8, "ppo.lr": 3e-4,
     "ppo.minibatch": 256, "amp.replay": 8192, "amp.batch": 256, "amp.steps": 2, "amp.style_weight": 0.0,
     "amp.tracking_weight": 1.0, "run.max_samples": 100_000,
     "run.checkpoint_every": 10**6,
