@@ -155,46 +155,85 @@ class DemoWindows:
         return self.features[pick[:, None] + torch.arange(self.window)].flatten(1)
 
 
-class ReplayBuffer:
-    """A ring buffer of the controller's past windows."""
+class PoseFrames:
+    """The controller's pose features frame by frame in a ring, and each env's current window as frame numbers.
 
-    def __init__(self, capacity: int, size: int):
-        self.data = torch.zeros(capacity, size)
-        self.count, self.next = 0, 0
+    Consecutive windows of an env share W - 1 frames, so each frame is kept once and a window is W frame numbers
+    (non-decreasing: an episode's first window repeats its initial pose). Frame numbers count every frame ever
+    written; frame k sits in slot k % capacity until capacity more frames are written. The replay then holds
+    window numbers, not windows: with default.yaml its 50,000 windows need 78 MB of frames instead of 352 MB."""
 
-    def add(self, windows: torch.Tensor) -> None:
-        windows = windows[-self.data.shape[0] :]
-        n = windows.shape[0]
-        idx = (torch.arange(n) + self.next) % self.data.shape[0]
-        self.data[idx] = windows
-        self.next = int((self.next + n) % self.data.shape[0])
-        self.count = min(self.count + n, self.data.shape[0])
+    def __init__(self, capacity: int, num_envs: int, window: int):
+        self.data = torch.zeros(capacity, POSE_SIZE)
+        self.written = 0
+        self.current = torch.zeros(num_envs, window, dtype=torch.long)
 
-    def sample(self, n: int, generator: torch.Generator) -> torch.Tensor:
-        return self.data[torch.randint(0, self.count, (n,), generator=generator)]
-
-    def state_dict(self) -> dict:
-        return {"data": self.data[: self.count].clone(), "next": self.next, "capacity": self.data.shape[0]}
-
-    def load_state_dict(self, state: dict) -> None:
-        if state["capacity"] != self.data.shape[0]:
-            raise ValueError(f"replay buffer of {state['capacity']} windows, this config has {self.data.shape[0]}")
-        self.count = state["data"].shape[0]
-        self.data[: self.count] = state["data"]
-        self.next = int(state["next"])
-
-
-class WindowHistory:
-    """The last W pose features of every env, so each step yields the window ending at the new frame."""
-
-    def __init__(self, num_envs: int, window: int):
-        self.buffer = torch.zeros(num_envs, window, POSE_SIZE)
+    def _write(self, pose: torch.Tensor) -> torch.Tensor:
+        numbers = torch.arange(self.written, self.written + pose.shape[0])
+        self.data[numbers % self.data.shape[0]] = pose
+        self.written += pose.shape[0]
+        return numbers
 
     def start(self, env_ids: torch.Tensor, pose: torch.Tensor) -> None:
-        """New episodes: the window is the initial pose repeated."""
-        self.buffer[env_ids] = pose[:, None, :]
+        """New episodes: the window is the initial pose (len(env_ids), POSE_SIZE) repeated."""
+        self.current[env_ids] = self._write(pose)[:, None]
 
     def push(self, pose: torch.Tensor) -> torch.Tensor:
-        """Append the new frame's features (N, POSE_SIZE); returns the windows (N, W · POSE_SIZE)."""
-        self.buffer = torch.cat((self.buffer[:, 1:], pose[:, None]), 1)
-        return self.buffer.flatten(1)
+        """Append every env's new frame (N, POSE_SIZE); returns the windows ending at it as frame numbers (N, W)."""
+        self.current = torch.cat((self.current[:, 1:], self._write(pose)[:, None]), 1)
+        return self.current
+
+    def alive(self, numbers: torch.Tensor) -> torch.Tensor:
+        """Whether each window's (..., W) frames are all still in the ring (its first frame is its oldest)."""
+        return numbers[..., 0] >= self.written - self.data.shape[0]
+
+    def windows(self, numbers: torch.Tensor) -> torch.Tensor:
+        """The flattened windows (..., W · POSE_SIZE) of frame numbers (..., W)."""
+        if not bool(self.alive(numbers).all()):
+            raise RuntimeError(f"pose frames overwritten: a ring of {self.data.shape[0]} frames is too small")
+        return self.data[numbers % self.data.shape[0]].flatten(-2)
+
+    def state_dict(self) -> dict:
+        kept = min(self.written, self.data.shape[0])
+        return {"data": self.data[:kept].clone(), "written": self.written, "current": self.current.clone(),
+                "capacity": self.data.shape[0]}  # fmt: skip
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.data.shape[0] or state["current"].shape != self.current.shape:
+            raise ValueError(f"pose frames for a ring of {state['capacity']} and windows {tuple(state['current'].shape)}, "
+                             f"this config has {self.data.shape[0]} and {tuple(self.current.shape)}")  # fmt: skip
+        self.data[: state["data"].shape[0]] = state["data"]
+        self.written, self.current = int(state["written"]), state["current"].clone()
+
+
+class ReplayBuffer:
+    """A ring of the controller's past windows, kept as frame numbers into PoseFrames."""
+
+    def __init__(self, capacity: int, window: int):
+        self.numbers = torch.zeros(capacity, window, dtype=torch.long)
+        self.count, self.next = 0, 0
+
+    def add(self, numbers: torch.Tensor) -> None:
+        numbers = numbers[-self.numbers.shape[0] :]
+        n = numbers.shape[0]
+        idx = (torch.arange(n) + self.next) % self.numbers.shape[0]
+        self.numbers[idx] = numbers
+        self.next = int((self.next + n) % self.numbers.shape[0])
+        self.count = min(self.count + n, self.numbers.shape[0])
+
+    def sample(self, n: int, generator: torch.Generator, frames: PoseFrames) -> torch.Tensor | None:
+        """n windows (n, W · POSE_SIZE) drawn from those whose frames are still in the ring; None if there are none."""
+        live = torch.nonzero(frames.alive(self.numbers[: self.count])).squeeze(1)
+        if live.numel() == 0:
+            return None
+        return frames.windows(self.numbers[live[torch.randint(0, live.numel(), (n,), generator=generator)]])
+
+    def state_dict(self) -> dict:
+        return {"numbers": self.numbers[: self.count].clone(), "next": self.next, "capacity": self.numbers.shape[0]}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.numbers.shape[0]:
+            raise ValueError(f"replay buffer of {state['capacity']} windows, this config has {self.numbers.shape[0]}")
+        self.count = state["numbers"].shape[0]
+        self.numbers[: self.count] = state["numbers"]
+        self.next = int(state["next"])

@@ -27,7 +27,7 @@ from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler, load_fallen_bank, save_fallen_bank, shard_seeds
 from mhc.masks import MaskSampler
 from mhc.rewards import compute_reward
-from mhc.train.amp import DemoWindows, PartDiscriminators, ReplayBuffer, WindowHistory, discriminator_loss, style_reward
+from mhc.train.amp import DemoWindows, PartDiscriminators, PoseFrames, ReplayBuffer, discriminator_loss, style_reward
 from mhc.train.checkpoint import load_checkpoint, save_checkpoint
 from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
 from mhc.train.logger import TrainLogger
@@ -102,15 +102,15 @@ class Trainer:
         self.optimizer = torch.optim.Adam([*self.controller.parameters(), *self.critic.parameters()], lr=config.ppo.lr)
         self.disc_optimizer = torch.optim.Adam(self.disc.parameters(), lr=config.amp.lr,
                                                weight_decay=config.amp.weight_decay)  # fmt: skip
-        self.replay = ReplayBuffer(config.amp.replay, config.amp.window * POSE_SIZE)
-        self.history = WindowHistory(self.config.num_envs, config.amp.window)
+        self.replay = ReplayBuffer(config.amp.replay, config.amp.window)
+        self.frames = PoseFrames(_frame_capacity(config), config.num_envs, config.amp.window)
         self.episodes = EpisodeStats.zeros(self.config.num_envs)
         self.iteration, self.samples, self.elapsed = 0, 0, 0.0
         self.stop_requested = False
         if payload is None:
             self.obs = self.env.reset()
             self.obs_norm.update(self.obs)
-            self.history.start(torch.arange(self.config.num_envs), self.obs[:, :POSE_SIZE])
+            self.frames.start(torch.arange(self.config.num_envs), self.obs[:, :POSE_SIZE])
         else:
             self._load(payload)
         self.logger = TrainLogger(self.run_dir, self.iteration if payload is not None else None, tensorboard)
@@ -180,7 +180,7 @@ class Trainer:
     def iterate(self) -> dict:
         """One rollout, discriminator and PPO update; returns the iteration's scalars (also logged by the caller)."""
         t0 = time.perf_counter()
-        rollout, windows, valid, timeouts, stats = self._rollout()
+        rollout, windows, valid, timeouts, stats = self._rollout()  # windows: frame numbers into self.frames
         t1 = time.perf_counter()
         c = self.config
         style, disc_stats = self._style_and_discriminator(windows, valid)
@@ -210,7 +210,7 @@ class Trainer:
         c, env = self.config, self.env
         steps, n = c.ppo.rollout, c.num_envs
         rollout = Rollout.empty(steps, n, env.observation_size, 28)
-        windows = torch.zeros(steps, n, c.amp.window * POSE_SIZE)
+        windows = torch.zeros(steps, n, c.amp.window, dtype=torch.long)
         tracking, energy = torch.zeros(steps, n), torch.zeros(steps, n)
         sums = dict.fromkeys(REWARD_TERMS, 0.0)
         ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
@@ -224,7 +224,7 @@ class Trainer:
             rollout.log_probs[t] = self.controller.log_prob(mean, action).cpu()
             action = action.cpu()
             obs, _, done, info = env.step(action)
-            windows[t] = self.history.push(info["final_obs"][:, :POSE_SIZE])
+            windows[t] = self.frames.push(info["final_obs"][:, :POSE_SIZE])
             tracking[t], energy[t] = info["tracking"], info["energy"]
             rollout.done[t] = done.float()
             rollout.weight[t] = (~info["invalid"]).float()
@@ -235,7 +235,7 @@ class Trainer:
             self._count_episodes(done, info, tracking[t], ended)
             if done.any():
                 ids = torch.nonzero(done).squeeze(1)
-                self.history.start(ids, obs[ids, :POSE_SIZE])
+                self.frames.start(ids, obs[ids, :POSE_SIZE])
         self.obs = obs
         stats = {f"mean_{k}": v / steps for k, v in sums.items()}
         if ended["episodes"]:
@@ -281,20 +281,20 @@ class Trainer:
         return self.disc_norm(windows.reshape(*shape[:-1], -1, POSE_SIZE)).reshape(shape)
 
     def _style_and_discriminator(self, windows: torch.Tensor, valid: torch.Tensor):
-        """Style rewards (T, N) of the rollout's windows under the current discriminators, then their update."""
+        """Style rewards (T, N) of the rollout's windows (frame numbers (T, N, W)) under the current
+        discriminators, then their update on fresh and replayed windows against the dataset's."""
         c = self.config.amp
         with torch.no_grad(), self._disc_autocast():
-            logits = self.disc(self._normalise_windows(windows.flatten(0, 1)))
+            logits = self.disc(self._normalise_windows(self.frames.windows(windows.flatten(0, 1))))
             style = style_reward(logits.float()).reshape(windows.shape[:2]).cpu()
         fresh = windows[valid]
         stats: dict = {}
         for _ in range(c.steps if fresh.shape[0] else 0):
-            half = c.batch // 2
-            pick = torch.randint(0, fresh.shape[0], (c.batch - half if self.replay.count else c.batch,),
-                                 generator=self.generator)  # fmt: skip
-            negative = fresh[pick]
-            if self.replay.count:
-                negative = torch.cat((negative, self.replay.sample(half, self.generator)))
+            replayed = self.replay.sample(c.batch // 2, self.generator, self.frames)
+            size = c.batch - (0 if replayed is None else replayed.shape[0])
+            negative = self.frames.windows(fresh[torch.randint(0, fresh.shape[0], (size,), generator=self.generator)])
+            if replayed is not None:
+                negative = torch.cat((negative, replayed))
             positive = self.demo.sample(c.batch, self.generator)
             with self._disc_autocast():
                 loss, stats = discriminator_loss(self.disc, self._normalise_windows(positive),
@@ -324,7 +324,7 @@ class Trainer:
             "obs_norm": self.obs_norm.state_dict(), "disc": self.disc.state_dict(),
             "disc_norm": self.disc_norm.state_dict(), "optimizer": self.optimizer.state_dict(),
             "disc_optimizer": self.disc_optimizer.state_dict(), "replay": self.replay.state_dict(),
-            "env": env_state, "obs": self.obs, "history": self.history.buffer,
+            "env": env_state, "obs": self.obs, "pose_frames": self.frames.state_dict(),
             "episodes": {"returns": self.episodes.returns, "lengths": self.episodes.lengths},
             "rng": {"trainer": self.generator.get_state(), "torch": torch.get_rng_state()},
         }  # fmt: skip
@@ -344,13 +344,14 @@ class Trainer:
             for name in ("controller", "critic", "obs_norm", "disc", "disc_norm", "optimizer", "disc_optimizer"):
                 getattr(self, name).load_state_dict(payload[name])
             self.replay.load_state_dict(payload["replay"])
+            self.frames.load_state_dict(payload["pose_frames"])
             env_state = dict(payload["env"])
             env_state["physics"] = [t.numpy().tobytes() for t in env_state["physics"]]
             with tempfile.TemporaryDirectory(dir=self.run_dir) as scratch:
                 self.env.load_state_dict(env_state, str(Path(scratch) / "physics"))
         except (KeyError, RuntimeError, ValueError) as exc:
             raise ValueError(f"{where}: does not fit this config ({type(exc).__name__}: {str(exc)[:300]})") from None
-        self.obs, self.history.buffer = payload["obs"], payload["history"]
+        self.obs = payload["obs"]
         self.episodes = EpisodeStats(payload["episodes"]["returns"], payload["episodes"]["lengths"])
         self.iteration, self.samples, self.elapsed = payload["iteration"], payload["samples"], payload["elapsed"]
         rng = payload["rng"]
@@ -360,6 +361,14 @@ class Trainer:
     def close(self) -> None:
         self.logger.close()
         self.env.close()
+
+
+def _frame_capacity(config: TrainConfig) -> int:
+    """Pose frames the ring must hold so no window in use is overwritten: a step writes at most 2 frames per
+    env (its new frame, and an initial pose if it reset), and the windows in use span the replay's amp.replay
+    windows (amp.replay / N steps when every step is valid), the rollout and one window."""
+    n = config.num_envs
+    return 2 * (config.amp.replay + (config.amp.window + config.ppo.rollout) * n)
 
 
 def _pick_device(name: str) -> torch.device:

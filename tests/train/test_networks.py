@@ -1,8 +1,9 @@
+import pytest
 import torch
 
 from mhc.env.observations import POSE_SIZE, pose_feature_indices
 from mhc.humanoid import spec
-from mhc.train.amp import PARTS, PartDiscriminators, ReplayBuffer, style_reward
+from mhc.train.amp import PARTS, PartDiscriminators, PoseFrames, ReplayBuffer, style_reward
 from mhc.train.config import PPOConfig
 from mhc.train.networks import Controller, Critic, RunningNorm
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
@@ -70,13 +71,55 @@ def test_shared_discriminator_equals_the_literally_masked_window_with_its_part_c
     assert torch.allclose(disc(changed)[:, root], fast[:, root], atol=1e-6)
 
 
-def test_replay_buffer_wraps_and_round_trips():
+def test_pose_frames_give_each_envs_last_w_frames_padded_with_its_initial_pose():
+    """Against a literal history (a list of poses per env), across resets and several wraps of a small ring."""
+    torch.manual_seed(0)
+    n, window, steps = 3, 4, 40
+    frames = PoseFrames(2 * (window + 1) * n, n, window)
+    start = torch.randn(n, POSE_SIZE)
+    frames.start(torch.arange(n), start)
+    history = [[start[i]] * window for i in range(n)]
+    for t in range(steps):
+        pose = torch.randn(n, POSE_SIZE)
+        numbers = frames.push(pose)
+        for i in range(n):
+            history[i] = [*history[i][1:], pose[i]]
+        expected = torch.stack([torch.cat(h) for h in history])
+        assert torch.equal(frames.windows(numbers), expected)
+        if t % 7 == 3:  # env 1 starts a new episode
+            reset = torch.randn(1, POSE_SIZE)
+            frames.start(torch.tensor([1]), reset)
+            history[1] = [reset[0]] * window
+    old = numbers.clone()
+    for _ in range(2 * (window + 1)):
+        frames.push(torch.randn(n, POSE_SIZE))
+    assert not frames.alive(old).any()
+    with pytest.raises(RuntimeError, match="overwritten"):
+        frames.windows(old)
+    other = PoseFrames(2 * (window + 1) * n, n, window)
+    other.load_state_dict(frames.state_dict())
+    assert torch.equal(other.windows(other.current), frames.windows(frames.current))
+
+
+def test_replay_buffer_wraps_samples_only_live_windows_and_round_trips():
+    frames = PoseFrames(12, 1, 2)
+    frames.start(torch.arange(1), torch.zeros(1, POSE_SIZE))
     buf = ReplayBuffer(5, 2)
-    buf.add(torch.arange(14.0).reshape(7, 2))
-    assert buf.count == 5 and set(buf.data[:, 0].tolist()) == {4.0, 6.0, 8.0, 10.0, 12.0}
+    for k in range(7):  # 7 windows of one env; the buffer keeps the last 5
+        buf.add(frames.push(torch.full((1, POSE_SIZE), float(k + 1))))
+    assert buf.count == 5
+    generator = torch.Generator().manual_seed(0)
+    drawn = buf.sample(200, generator, frames).reshape(200, 2, POSE_SIZE)[:, 1, 0]  # each window's newest frame
+    assert set(drawn.tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0}
+    for k in range(8):  # 16 frames written (the initial one, 7, 8 more): a ring of 12 keeps frames 4-15, so the
+        # windows ending at 3 (frames 2, 3) and 4 (frames 3, 4) are gone
+        frames.push(torch.full((1, POSE_SIZE), 100.0 + k))
+    drawn = buf.sample(200, generator, frames).reshape(200, 2, POSE_SIZE)[:, 1, 0]
+    assert set(drawn.tolist()) == {5.0, 6.0, 7.0}
     other = ReplayBuffer(5, 2)
     other.load_state_dict(buf.state_dict())
-    assert torch.equal(other.data, buf.data) and other.next == buf.next
+    assert torch.equal(other.numbers, buf.numbers) and other.next == buf.next
+    assert ReplayBuffer(5, 2).sample(4, generator, frames) is None  # empty: no replayed negatives
 
 
 def test_bf16_update_measures_its_ratio_against_its_own_numerics():
