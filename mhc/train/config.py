@@ -115,12 +115,15 @@ class AMPConfig:
 @dataclass
 class RunConfig:
     """Stopping (max_samples, max_time seconds; 0 = no limit), checkpoint period in iterations, threads (0 =
-    torch's default), device ("cpu", "cuda" or "auto")."""
+    torch's default), rollout_threads (torch threads for the rollout's forward passes, 0 = threads: on 2 cores
+    one thread was 7 % faster end to end, as a second one competes with the env workers), device ("cpu",
+    "cuda" or "auto")."""
 
     max_samples: int = 0
     max_time: float = 0.0
     checkpoint_every: int = 10
     threads: int = 0
+    rollout_threads: int = 1
     device: str = "cpu"
 
 

@@ -205,8 +205,17 @@ class Trainer:
             "samples_per_second": steps / (t2 - t0), "blowups": self.env.blowups,
         }  # fmt: skip
 
-    @torch.no_grad()
     def _rollout(self):
+        """One rollout (see _collect) on run.rollout_threads torch threads."""
+        threads = torch.get_num_threads()
+        torch.set_num_threads(self.config.run.rollout_threads or threads)
+        try:
+            return self._collect()
+        finally:
+            torch.set_num_threads(threads)
+
+    @torch.no_grad()
+    def _collect(self):
         c, env = self.config, self.env
         steps, n = c.ppo.rollout, c.num_envs
         rollout = Rollout.empty(steps, n, env.observation_size, 28)
