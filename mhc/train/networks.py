@@ -50,6 +50,11 @@ class RunningNorm(nn.Module):
         return torch.addcmul(shift.to(x.dtype), x, scale.to(x.dtype)).clamp_(-self.clip, self.clip)
 
 
+def bf16_autocast(device: torch.device, enabled: bool) -> torch.autocast:
+    """bfloat16 autocast on the learner's device when `enabled` (the ppo.bf16 and amp.bf16 switches)."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled)
+
+
 def mlp(sizes: list[int], out: int | None = None) -> nn.Sequential:
     """Linear + SiLU layers through `sizes`, then an optional linear output layer."""
     layers: list[nn.Module] = []

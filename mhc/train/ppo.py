@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mhc.train.networks import Controller, Critic
+from mhc.train.networks import Controller, Critic, bf16_autocast
 
 
 @dataclass
@@ -49,10 +49,6 @@ def compute_gae(rollout: Rollout, last_value: torch.Tensor, gamma: float, lam: f
     return advantages, advantages + rollout.values
 
 
-def _autocast(device: torch.device, enabled: bool):
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled)
-
-
 @torch.no_grad()
 def behaviour_log_probs(controller: Controller, obs: torch.Tensor, actions: torch.Tensor, chunk: int) -> torch.Tensor:
     """log π_old(a | s) recomputed with the update's bf16 forward pass, before its first step.
@@ -62,8 +58,8 @@ def behaviour_log_probs(controller: Controller, obs: torch.Tensor, actions: torc
     weights and a third of the samples clip. Against this baseline the first ratio is 1 and clipping measures
     only the update's own steps. The gradient hardly changes: the rounding is ~3 % of σ per DoF, and the
     surrogate's gradient at ratio 1 points the same way as fp32's (cosine 0.9988 measured at |mean| 0.4)."""
-    with _autocast(obs.device, True):
-        means = [controller(obs[i : i + chunk]) for i in range(0, obs.shape[0], chunk)]
+    with bf16_autocast(obs.device, True):
+        means = [controller(part) for part in obs.split(chunk)]
     return controller.log_prob(torch.cat(means).float(), actions)
 
 
@@ -86,7 +82,7 @@ def ppo_update(controller: Controller, critic: Critic, obs: torch.Tensor, optimi
         order = keep[torch.randperm(size, generator=generator)]
         for start in range(0, size, config.minibatch):
             idx = order[start : start + config.minibatch]
-            with _autocast(device, autocast):
+            with bf16_autocast(device, autocast):
                 mean = controller(obs[idx])
                 value = critic(obs[idx])
             mean, value = mean.float(), value.float()

@@ -31,7 +31,7 @@ from mhc.train.amp import DemoWindows, PartDiscriminators, PoseFrames, ReplayBuf
 from mhc.train.checkpoint import load_checkpoint, save_checkpoint
 from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
 from mhc.train.logger import TrainLogger
-from mhc.train.networks import Critic, RunningNorm, build_controller
+from mhc.train.networks import Critic, RunningNorm, bf16_autocast, build_controller
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 CHECKPOINT = "checkpoint.pt"
@@ -180,10 +180,10 @@ class Trainer:
     def iterate(self) -> dict:
         """One rollout, discriminator and PPO update; returns the iteration's scalars (also logged by the caller)."""
         t0 = time.perf_counter()
-        rollout, windows, valid, timeouts, stats = self._rollout()  # windows: frame numbers into self.frames
+        rollout, window_numbers, valid, timeouts, stats = self._rollout()
         t1 = time.perf_counter()
         c = self.config
-        style, disc_stats = self._style_and_discriminator(windows, valid)
+        style, disc_stats = self._style_and_discriminator(window_numbers, valid)
         energy = c.amp.energy_weight * stats.pop("energy_steps")
         rollout.rewards = compute_reward(stats.pop("tracking_steps"), style, energy,
                                          c.amp.tracking_weight, c.amp.style_weight)  # fmt: skip
@@ -219,7 +219,7 @@ class Trainer:
         c, env = self.config, self.env
         steps, n = c.ppo.rollout, c.num_envs
         rollout = Rollout.empty(steps, n, env.observation_size, 28)
-        windows = torch.zeros(steps, n, c.amp.window, dtype=torch.long)
+        window_numbers = torch.zeros(steps, n, c.amp.window, dtype=torch.long)  # frame numbers into self.frames
         tracking, energy = torch.zeros(steps, n), torch.zeros(steps, n)
         sums = dict.fromkeys(REWARD_TERMS, 0.0)
         ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
@@ -233,7 +233,7 @@ class Trainer:
             rollout.log_probs[t] = self.controller.log_prob(mean, action).cpu()
             action = action.cpu()
             obs, _, done, info = env.step(action)
-            windows[t] = self.frames.push(info["final_obs"][:, :POSE_SIZE])
+            window_numbers[t] = self.frames.push(info["final_obs"][:, :POSE_SIZE])
             tracking[t], energy[t] = info["tracking"], info["energy"]
             rollout.done[t] = done.float()
             rollout.weight[t] = (~info["invalid"]).float()
@@ -252,7 +252,7 @@ class Trainer:
             stats["episode_tracking_return"] = float(np.mean(ended["returns"]))
             stats["fall_rate"] = ended["falls"] / ended["episodes"]
         stats["tracking_steps"], stats["energy_steps"] = tracking, energy
-        return rollout, windows, rollout.weight > 0, timeouts, stats
+        return rollout, window_numbers, rollout.weight > 0, timeouts, stats
 
     @torch.no_grad()
     def _values(self, rollout: Rollout, normed: torch.Tensor, timeouts: list) -> torch.Tensor:
@@ -262,7 +262,7 @@ class Trainer:
         change during a rollout, so these are the values the rollout's steps saw."""
         c = self.config.ppo
         last = self.obs_norm(torch.cat((*(final for _, _, final in timeouts), self.obs)).to(self.device))
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16):
+        with bf16_autocast(self.device, c.bf16):
             values = torch.cat([self.critic(x).float().cpu() for x in (*normed.split(c.minibatch), last)])
         steps = rollout.values.numel()
         rollout.values[:] = values[:steps].reshape(rollout.values.shape)
@@ -289,14 +289,14 @@ class Trainer:
         shape = windows.shape
         return self.disc_norm(windows.reshape(*shape[:-1], -1, POSE_SIZE)).reshape(shape)
 
-    def _style_and_discriminator(self, windows: torch.Tensor, valid: torch.Tensor):
+    def _style_and_discriminator(self, window_numbers: torch.Tensor, valid: torch.Tensor):
         """Style rewards (T, N) of the rollout's windows (frame numbers (T, N, W)) under the current
         discriminators, then their update on fresh and replayed windows against the dataset's."""
         c = self.config.amp
         with torch.no_grad(), self._disc_autocast():
-            logits = self.disc(self._normalise_windows(self.frames.windows(windows.flatten(0, 1))))
-            style = style_reward(logits.float()).reshape(windows.shape[:2]).cpu()
-        fresh = windows[valid]
+            logits = self.disc(self._normalise_windows(self.frames.windows(window_numbers.flatten(0, 1))))
+            style = style_reward(logits.float()).reshape(window_numbers.shape[:2]).cpu()
+        fresh = window_numbers[valid]
         stats: dict = {}
         for _ in range(c.steps if fresh.shape[0] else 0):
             replayed = self.replay.sample(c.batch // 2, self.generator, self.frames)
@@ -314,8 +314,8 @@ class Trainer:
         self.replay.add(fresh)
         return style, stats
 
-    def _disc_autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.amp.bf16)
+    def _disc_autocast(self) -> torch.autocast:
+        return bf16_autocast(self.device, self.config.amp.bf16)
 
     # -- checkpoints ----------------------------------------------------------------------------------------
 
