@@ -4,10 +4,12 @@ Candidates: every 2nd frame of the embedded clips with both feet within 12 cm of
 0.7 m and moving slower than 0.3 m/s, reset with zero velocities. Each is held for 10 s; a pose falls when the
 pelvis drops below 0.6 m or a body other than the feet touches the ground. Prints, per setting, how many stood
 and the longest-standing frames.
-usage: python benchmarks/bench_stand.py
+usage: python benchmarks/bench_stand.py   (~80 s on 2 cores)
 """
 
 from __future__ import annotations
+
+import argparse
 
 import numpy as np
 import torch
@@ -58,6 +60,7 @@ def seconds_standing(config: PhysicsConfig, frames: torch.Tensor) -> np.ndarray:
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     frames, names = standing_candidates(dataset)
     print(f"{len(frames)} candidate frames (both feet down, pelvis slow)")
