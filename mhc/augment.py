@@ -118,7 +118,7 @@ def combine(lower: Motion, upper: Motion) -> Motion:
 
 
 @cache
-def _planar_pairs() -> tuple[torch.Tensor, torch.Tensor, int]:
+def planar_pairs() -> tuple[torch.Tensor, torch.Tensor, int]:
     """Flat indices of the (x, y) parts of every world-frame vector in the layout, points first.
 
     Points (root and body positions) turn about the pivot; the rest (velocities, heading, the columns of the
@@ -139,7 +139,7 @@ def yaw_frames(
     """Frames (N, F) turned by angle (N,) about the vertical axis through pivot (N, 2) and moved so the pivot lands
     on target (N, 2), transforming every channel directly (heading-local channels are unchanged)."""
     out = frames if inplace else frames.clone()
-    x_idx, y_idx, num_points = _planar_pairs()
+    x_idx, y_idx, num_points = planar_pairs()
     x, y = out.index_select(1, x_idx), out.index_select(1, y_idx)  # (N, K), contiguous, unlike channel views
     x[:, :num_points] -= pivot[:, :1]
     y[:, :num_points] -= pivot[:, 1:]

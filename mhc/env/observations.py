@@ -10,6 +10,10 @@ channel (a body's 6D rotation or position is given or hidden as a whole by every
 a partly given body counts as given, its hidden values zero). Per-value bits (197 a frame) made the observation
 4,116 values instead of 2,766, and the controller's and critic's first layers, the learner's largest, grow with
 it. Masks may change per frame (video occlusion), so each frame carries its own.
+
+look blocks (..., LOOK_WIDTH): what the lookahead needs of one directive frame, computed once when an episode
+starts (look_block): the LOOK_INDEX values with masked ones zeroed, the mask bits, and whether each planar pair's
+x and y is given. A step then gathers H whole rows per env and only turns the planar pairs (turn_look).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from mhc.augment import yaw_frames
+from mhc.augment import planar_pairs
 from mhc.humanoid import spec
 from mhc.layout import LAYOUT
 from mhc.rotations import heading_angle
@@ -26,6 +30,20 @@ LOOK_CHANNELS = ("root_pos", "root_rot6d", "root_lin_vel", "root_ang_vel", "root
                  "joint_rot6d", "local_pos", "global_pos")  # fmt: skip
 LOOK_INDEX = torch.tensor([i for name in LOOK_CHANNELS for i in LAYOUT.indices(name)])
 LOOK_SIZE = len(LOOK_INDEX)
+
+
+def _runs(index: list[int]) -> tuple[tuple[int, int], ...]:
+    """(start, stop) of each run of consecutive columns in an index."""
+    starts = [k for k in range(len(index)) if k == 0 or index[k] != index[k - 1] + 1]
+    return tuple((index[a], index[b - 1] + 1) for a, b in zip(starts, [*starts[1:], len(index)], strict=True))
+
+
+LOOK_RUNS = _runs(LOOK_INDEX.tolist())  # 3 runs: slicing them is ~8x faster than index_select on the last dim
+
+
+def pick_look(frames: torch.Tensor) -> torch.Tensor:
+    """The lookahead's channels (..., LOOK_SIZE) of frames (..., F), in LOOK_INDEX order."""
+    return torch.cat([frames[..., a:b] for a, b in LOOK_RUNS], dim=-1)
 
 
 def _mask_blocks() -> tuple[tuple[int, int, int], ...]:
@@ -118,19 +136,61 @@ def pose_features(frames: torch.Tensor) -> torch.Tensor:
     ), dim=-1)  # fmt: skip
 
 
-def lookahead_features(current: torch.Tensor, window: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Lookahead observation (N, H · (LOOK_SIZE + MASK_BITS)) of directive frames window (N, H, F) with masks (N, H, F),
-    relative to the current simulated frames (N, F). Masked values are never read.
+def _look_pairs() -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Columns of LOOK_INDEX that hold the (x, y) parts of world-frame vectors, points first (the augmentation's
+    planar pairs restricted to the lookahead's channels), and how many of them are points."""
+    x_idx, y_idx, num_points = planar_pairs()
+    column = {int(c): k for k, c in enumerate(LOOK_INDEX)}
+    kept = [k for k in range(len(x_idx)) if int(x_idx[k]) in column]
+    points = sum(1 for k in kept if k < num_points)
+    xs, ys = [column[int(x_idx[k])] for k in kept], [column[int(y_idx[k])] for k in kept]
+    return torch.tensor(xs), torch.tensor(ys), points
 
-    The turn into the heading frame is the augmentation's yaw_frames (every world-frame x, y pair gathered into
-    two columns and turned at once): at N = 64, H = 10 it costs ~1 ms against ~3 ms channel by channel."""
-    n, h, f = window.shape
+
+PAIR_X, PAIR_Y, PAIR_POINTS = _look_pairs()
+# one look block frame: the lookahead's values, its mask bits, then whether each pair's x (all pairs), y is given
+LOOK_VALUES = slice(0, LOOK_SIZE)
+LOOK_BITS = slice(LOOK_SIZE, LOOK_SIZE + MASK_BITS)
+LOOK_GIVEN_X = slice(LOOK_BITS.stop, LOOK_BITS.stop + len(PAIR_X))
+LOOK_GIVEN_Y = slice(LOOK_GIVEN_X.stop, LOOK_GIVEN_X.stop + len(PAIR_Y))
+LOOK_WIDTH = LOOK_GIVEN_Y.stop
+
+
+def look_block(frames: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Directive frames (..., F) with masks that broadcast against them (a shared mask (K, 1, F) as well as
+    per-frame ones) as look blocks (..., LOOK_WIDTH): the lookahead's values (masked ones zeroed), then the mask
+    bits, then whether each planar pair's x and y is given. The env builds one per directive frame when an episode
+    starts, so a step only gathers its H frames (rows of one tensor) and turns them: gathering the channels and
+    masks of H full frames every step was ~1.9 ms at N = 64, H = 10."""
+    given = pick_look(mask)
+    lead = torch.broadcast_shapes(frames.shape[:-1], given.shape[:-1])
+    out = torch.empty(*lead, LOOK_WIDTH, dtype=frames.dtype)
+    torch.where(given, pick_look(frames), torch.zeros((), dtype=frames.dtype), out=out[..., LOOK_VALUES])
+    out[..., LOOK_BITS] = mask_bits(given)  # a shared mask's bits are computed once, then broadcast
+    out[..., LOOK_GIVEN_X] = given[..., PAIR_X]
+    out[..., LOOK_GIVEN_Y] = given[..., PAIR_Y]
+    return out
+
+
+def turn_look(current: torch.Tensor, blocks: torch.Tensor) -> torch.Tensor:
+    """Lookahead observation (N, H · (LOOK_SIZE + MASK_BITS)) of look blocks (N, H, LOOK_WIDTH), moved into the
+    heading frame of the current simulated frames (N, F): each planar pair turned by -yaw, points relative to the
+    root's ground point; a pair's value stays zero where it is not given."""
+    n = blocks.shape[0]
     yaw = heading_angle(LAYOUT.view(current, "root_quat"))
-    origin = LAYOUT.view(current, "root_pos")[:, :2]
-    values = torch.where(mask, window, torch.zeros((), dtype=window.dtype)).reshape(n * h, f)
-    yaw_frames(values, (-yaw).repeat_interleave(h), origin.repeat_interleave(h, 0), torch.zeros(n * h, 2),
-               inplace=True)  # fmt: skip
-    picked = values[:, LOOK_INDEX].reshape(n, h, -1)
-    given = mask[..., LOOK_INDEX]
-    picked = torch.where(given, picked, torch.zeros((), dtype=picked.dtype))  # turned zeros stay zero
-    return torch.cat((picked, mask_bits(given).to(picked.dtype)), dim=-1).reshape(n, -1)
+    cos, sin = torch.cos(yaw).view(n, 1, 1), torch.sin(yaw).view(n, 1, 1)
+    origin = LAYOUT.view(current, "root_pos")[:, None, :2]
+    values = blocks[..., LOOK_VALUES]
+    x, y = values.index_select(-1, PAIR_X), values.index_select(-1, PAIR_Y)
+    x[..., :PAIR_POINTS] -= origin[..., :1]
+    y[..., :PAIR_POINTS] -= origin[..., 1:]
+    turned_x = (cos * x + sin * y) * blocks[..., LOOK_GIVEN_X]
+    turned_y = (cos * y - sin * x) * blocks[..., LOOK_GIVEN_Y]
+    values = values.index_copy(-1, PAIR_X, turned_x).index_copy(-1, PAIR_Y, turned_y)
+    return torch.cat((values, blocks[..., LOOK_BITS]), dim=-1).reshape(n, -1)
+
+
+def lookahead_features(current: torch.Tensor, window: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Lookahead observation (N, H · (LOOK_SIZE + MASK_BITS)) of directive frames window (N, H, F) with masks
+    (N, H, F), relative to the current simulated frames (N, F). Masked values are never read."""
+    return turn_look(current, look_block(window, mask))

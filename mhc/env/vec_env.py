@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from mhc.env.actions import ActionMap, TorqueEstimate
-from mhc.env.observations import POSE_SIZE, lookahead_features, lookahead_size, pose_features
+from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, pose_features, turn_look
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.episodes import EpisodeBatch
 from mhc.layout import LAYOUT
@@ -56,15 +56,16 @@ def step_outputs(observation_size: int) -> dict[str, tuple[tuple[int, ...], torc
     return per_env
 
 
-def observation(frames, directive, mask, rows, t, horizon: int) -> torch.Tensor:
-    """Observations (K, O) of envs `rows` (K,) at frames (K, F) and time t (K,), from every env's directives
-    (N, L, F) and masks: the pose, then the lookahead of frames t+1..t+H."""
-    idx = t[:, None] + torch.arange(1, horizon + 1)
-    window, given = directive[rows[:, None], idx], mask[rows[:, None], idx]
-    return torch.cat((pose_features(frames), lookahead_features(frames, window, given)), dim=-1)
+def observation(frames, look, rows, t, horizon: int) -> torch.Tensor:
+    """Observations (K, O) of envs `rows` (K,) at frames (K, F) and time t (K,), from every env's directive look
+    blocks (N, L, LOOK_WIDTH): the pose, then the lookahead of frames t+1..t+H."""
+    length, width = look.shape[1:]
+    flat = (rows[:, None] * length + t[:, None] + torch.arange(1, horizon + 1)).view(-1)
+    window = look.view(-1, width).index_select(0, flat).view(-1, horizon, width)  # one gather of whole rows
+    return torch.cat((pose_features(frames), turn_look(frames, window)), dim=-1)
 
 
-def after_physics(state: tuple, contacts, directive, mask, t, action, prev_action, target_quat,
+def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev_action, target_quat,
                   terminate_on_fall, torque_estimate: TorqueEstimate, horizon: int) -> dict[str, torch.Tensor]:
     """Every env's work after the physics, as one pure function of tensors (so torch.compile can fuse it):
     frames of the state (FK), blow-ups, tracking terms, torque estimate, energy, reward without style, falls,
@@ -78,7 +79,7 @@ def after_physics(state: tuple, contacts, directive, mask, t, action, prev_actio
     torque = torque_estimate(target_quat, state[4], state[5])
     energy = compute_energy_cost(action, prev_action, torque)
     return {
-        "frames": frames, "obs": observation(frames, directive, mask, rows, t, horizon),
+        "frames": frames, "obs": observation(frames, look, rows, t, horizon),
         "reward": compute_reward(tracking.total, torch.zeros_like(energy), energy),
         "tracking": tracking.total, "r_height": tracking.height, "r_orientation": tracking.orientation,
         "r_velocity": tracking.velocity, "r_joints": tracking.joints, "energy": energy, "torque_l1": torque,
@@ -99,6 +100,7 @@ class HumanoidVecEnv:
         n, length = num_envs, config.episode_length + config.horizon
         self.directive = torch.zeros(n, length, LAYOUT.size)
         self.mask = torch.zeros(n, length, LAYOUT.size, dtype=torch.bool)
+        self.look = torch.zeros(n, length, LOOK_WIDTH)  # look_block of each directive frame, for observations
         self.last_frame = torch.zeros(n, dtype=torch.long)  # index of each directive's real last frame
         self.t = torch.zeros(n, dtype=torch.long)
         self.frames = torch.zeros(n, LAYOUT.size)
@@ -144,10 +146,18 @@ class HumanoidVecEnv:
         length = episodes.directive.shape[1]
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
-        mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None].expand(-1, length, -1)
-        pad = self.directive.shape[1] - length
-        self.directive[env_ids] = torch.cat((episodes.directive, episodes.directive[:, -1:].expand(-1, pad, -1)), 1)
-        self.mask[env_ids] = torch.cat((mask, mask[:, -1:].expand(-1, pad, -1)), 1)
+        # row by row into the buffers, each directive padded with its last frame: one copy of every value (the
+        # padded batch built first and scattered was two), and a shared mask is broadcast, never expanded
+        per_frame = episodes.mask.ndim == 3
+        look = look_block(episodes.directive, episodes.mask if per_frame else episodes.mask[:, None])
+        for k, i in enumerate(env_ids.tolist()):
+            for buffer, values in ((self.directive, episodes.directive[k]), (self.look, look[k]),
+                                   (self.mask, episodes.mask[k] if per_frame else None)):  # fmt: skip
+                if values is None:
+                    buffer[i] = episodes.mask[k]
+                    continue
+                buffer[i, :length] = values
+                buffer[i, length:] = values[-1]
         self.last_frame[env_ids] = length - 1
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
@@ -169,7 +179,7 @@ class HumanoidVecEnv:
         self.pool.step(target_quat.double().numpy())
         self.t += 1
         out = self._after_physics(state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
-                                  self.directive, self.mask, self.t, action, self.prev_action, target_quat,
+                                  self.directive, self.mask, self.look, self.t, action, self.prev_action, target_quat,
                                   self.terminate_on_fall, self.torque, self.config.horizon)  # fmt: skip
         self.frames, self.prev_action = out.pop("frames"), action
         fall, invalid = out["fall"], out["invalid"]
@@ -191,7 +201,7 @@ class HumanoidVecEnv:
     def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
         ids = torch.arange(self.num_envs) if env_ids is None else env_ids
-        return observation(self.frames[ids], self.directive, self.mask, ids, self.t[ids], self.config.horizon)
+        return observation(self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
 
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 
@@ -217,6 +227,7 @@ class HumanoidVecEnv:
                 raise ValueError(f"env {name} {tuple(state[name].shape)} does not fit this env's "
                                  f"{tuple(getattr(self, name).shape)}")  # fmt: skip
             getattr(self, name).copy_(state[name])
+        self.look.copy_(look_block(self.directive, self.mask))  # derived, so not in the snapshot
         if len(state["physics"]) != len(self.pool.rows):
             raise ValueError(f"snapshot of {len(state['physics'])} physics workers, this env has {len(self.pool.rows)}")
         for path, data in zip(self.pool.snapshot_paths(scratch_prefix), state["physics"], strict=True):

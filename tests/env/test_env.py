@@ -14,7 +14,8 @@ import torch
 
 from mhc.augment import MPlus, build_pairs, yaw_frames
 from mhc.env.actions import ActionMap, TorqueEstimate, dof_ranges
-from mhc.env.observations import LOOK_SIZE, MASK_BITS, POSE_SIZE, lookahead_features, pose_features
+from mhc.env.observations import (LOOK_INDEX, LOOK_SIZE, MASK_BITS, MASK_BLOCKS, POSE_SIZE, lookahead_features,
+                                  pose_features)
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeBatch, EpisodeSampler, FixedEpisodes
@@ -22,6 +23,7 @@ from mhc.humanoid import spec
 from mhc.kinematics import dof_to_joint_quat
 from mhc.layout import LAYOUT
 from mhc.masks import preset_mask
+from mhc.rotations import heading_angle
 from mhc.sim.world import frames_from_state
 from tests.conftest import REPO
 
@@ -109,6 +111,42 @@ def test_masked_directive_values_never_reach_the_observation(deepmimic_dataset):
     a, b = lookahead_features(frames[:1], window, mask), lookahead_features(frames[:1], garbage, mask)
     assert torch.equal(a, b)
     assert POSE_SIZE == pose_features(frames[:1]).shape[1]
+
+
+def _reference_lookahead(current, window, mask):
+    """The lookahead by the augmentation's own yaw over whole frames: masked values zeroed, every world-frame
+    vector turned by -yaw about the current root, the lookahead's channels picked, masked ones zeroed again."""
+    n, h, f = window.shape
+    yaw = heading_angle(LAYOUT.view(current, "root_quat"))
+    values = torch.where(mask, window, torch.zeros(())).reshape(n * h, f)
+    values = yaw_frames(values, (-yaw).repeat_interleave(h), LAYOUT.view(current, "root_pos")[:, :2]
+                        .repeat_interleave(h, 0), torch.zeros(n * h, 2))  # fmt: skip
+    given = mask[..., LOOK_INDEX]
+    picked = torch.where(given, values[:, LOOK_INDEX].reshape(n, h, -1), torch.zeros(()))
+    bits = torch.cat([given[..., s : s + c * w].reshape(n, h, c, w).any(-1) for s, c, w in MASK_BLOCKS], -1)
+    return torch.cat((picked, bits.float()), -1).reshape(n, -1)
+
+
+def test_the_env_lookahead_equals_the_whole_frame_yaw_under_shared_and_per_frame_masks(deepmimic_dataset):
+    """The env turns precomputed look blocks; the reference turns whole frames. Per-frame masks include pairs
+    with only x given (a point and a direction), whose turned y must stay zero."""
+    walk, run = (deepmimic_dataset.get(f"humanoid3d_{name}").frames[:24] for name in ("walk", "run"))
+    directive = torch.stack((walk, run))
+    odd = preset_mask("full+keypoints").expand(24, -1).clone()
+    odd[::2, LAYOUT.indices("global_pos", ["head"])[1]] = False  # the head's y
+    odd[1::3, LAYOUT.indices("root_lin_vel", components=[1])] = False
+    masks = torch.stack((preset_mask("vr").expand(24, -1), odd))
+    fixed = EpisodeBatch(directive[:, 0].clone(), directive, masks, torch.tensor([-1, -1]), torch.tensor([False] * 2))
+    shared = EpisodeBatch(fixed.init, directive, preset_mask("keypoints")[None].expand(2, -1).clone(),
+                          fixed.preset, fixed.fallen)  # fmt: skip
+    for episodes in (fixed, shared):
+        with HumanoidVecEnv(2, FixedEpisodes(episodes), EnvConfig(episode_length=24, horizon=5)) as env:
+            obs = env.reset()
+            for step in range(8):
+                rows, idx = torch.arange(2)[:, None], env.t[:, None] + torch.arange(1, 6)
+                expected = _reference_lookahead(env.frames, env.directive[rows, idx], env.mask[rows, idx])
+                assert (obs[:, POSE_SIZE:] - expected).abs().max() < 1e-6, step
+                obs = env.step(torch.zeros(2, 28))[0]
 
 
 def test_blowups_are_detected_by_hand_built_cases():
