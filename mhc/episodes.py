@@ -35,6 +35,10 @@ class EpisodeBatch:
     preset: torch.Tensor
     fallen: torch.Tensor
 
+    def select(self, rows: torch.Tensor) -> EpisodeBatch:
+        """The episodes at rows (K,), as a new batch."""
+        return EpisodeBatch(self.init[rows], self.directive[rows], self.mask[rows], self.preset[rows], self.fallen[rows])
+
 
 def save_fallen_bank(path, frames: torch.Tensor) -> None:
     """Write resting fallen states (K, F) (the env stage makes them with physics)."""
@@ -189,5 +193,4 @@ class FixedEpisodes:
         """The next n episodes, cycling."""
         rows = (torch.arange(n) + self.next) % self.batch.init.shape[0]
         self.next = int(rows[-1]) + 1
-        b = self.batch
-        return EpisodeBatch(b.init[rows], b.directive[rows], b.mask[rows], b.preset[rows], b.fallen[rows])
+        return self.batch.select(rows)

@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from mhc.env.actions import ActionMap, TorqueEstimate
+from mhc.env.episode_queue import EpisodeQueue
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, pose_features, turn_look
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.episodes import EpisodeBatch
@@ -30,7 +31,8 @@ from mhc.sim.world import PhysicsConfig, frames_from_tensors, state_from_frames,
 class EnvConfig:
     """horizon: lookahead frames H; episode_length: directive frames L per episode; early_termination: end
     episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
-    catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions); compiled: run the post-physics work
+    catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions); episode_block: episodes drawn from
+    the source at a time (at most num_envs; see mhc.env.episode_queue); compiled: run the post-physics work
     (after_physics) as one torch.compile'd kernel, for long runs: it compiles in ~7 s from inductor's disk cache
     (~50 s the first time) and then saves ~3.7 ms a step at N = 64 (5.9 ms eager)."""
 
@@ -39,6 +41,7 @@ class EnvConfig:
     early_termination: bool = True
     no_termination_fraction: float = 0.0
     action_centre: str = "zero"
+    episode_block: int = 32
     compiled: bool = False
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
@@ -94,6 +97,7 @@ class HumanoidVecEnv:
 
     def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
         self.num_envs, self.source, self.config = num_envs, source, config
+        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs))
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
@@ -137,19 +141,31 @@ class HumanoidVecEnv:
     # -- episodes -------------------------------------------------------------------------------------------
 
     def reset(self) -> torch.Tensor:
-        """Start a new episode in every env; returns the observations (N, O)."""
-        self.start_episodes(torch.arange(self.num_envs), self.source.sample(self.num_envs))
+        """Start a new episode in every env, with episodes drawn afresh from the source; returns the
+        observations (N, O)."""
+        self.queue.flush()
+        self._start_next(torch.arange(self.num_envs))
         return self.observe()
 
-    def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
-        """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
+    def _start_next(self, env_ids: torch.Tensor) -> None:
+        """Start the queue's next episodes in envs env_ids."""
+        start = 0
+        for episodes, look in self.queue.take(len(env_ids)):
+            count = episodes.init.shape[0]
+            self.start_episodes(env_ids[start : start + count], episodes, look)
+            start += count
+
+    def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch, look: torch.Tensor | None = None) -> None:
+        """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0. look: the
+        episodes' look blocks when already built (the queue builds them per block)."""
         length = episodes.directive.shape[1]
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
         # row by row into the buffers, each directive padded with its last frame: one copy of every value (the
         # padded batch built first and scattered was two), and a shared mask is broadcast, never expanded
         per_frame = episodes.mask.ndim == 3
-        look = look_block(episodes.directive, episodes.mask if per_frame else episodes.mask[:, None])
+        if look is None:
+            look = look_block(episodes.directive, episodes.mask if per_frame else episodes.mask[:, None])
         for k, i in enumerate(env_ids.tolist()):
             for buffer, values in ((self.directive, episodes.directive[k]), (self.look, look[k]),
                                    (self.mask, episodes.mask[k] if per_frame else None)):  # fmt: skip
@@ -192,7 +208,7 @@ class HumanoidVecEnv:
         if done.any():
             ids = torch.nonzero(done).squeeze(1)
             self.blowups += int(invalid.sum())
-            self.start_episodes(ids, self.source.sample(len(ids)))
+            self._start_next(ids)
             obs = final_obs.clone()
             obs[ids] = self.observe(ids)
         info["blowups"] = self.blowups
@@ -217,8 +233,7 @@ class HumanoidVecEnv:
         for path in paths:
             Path(path).unlink()
         state = {name: getattr(self, name).clone() for name in self._BUFFERS}
-        source = self.source.state_dict() if hasattr(self.source, "state_dict") else None
-        return {**state, "blowups": self.blowups, "physics": physics, "source": source}
+        return {**state, "blowups": self.blowups, "physics": physics, "episodes": self.queue.state_dict()}
 
     def load_state_dict(self, state: dict, scratch_prefix: str) -> None:
         """Restore a state_dict of an env with the same num_envs, workers and config."""
@@ -236,8 +251,10 @@ class HumanoidVecEnv:
         for path in self.pool.snapshot_paths(scratch_prefix):
             Path(path).unlink()
         self.blowups = int(state["blowups"])
-        if state["source"] is not None:
-            self.source.load_state_dict(state["source"])
+        if "episodes" in state:
+            self.queue.load_state_dict(state["episodes"])
+        elif state.get("source") is not None:  # a snapshot from before the queue: the source's state alone
+            self.queue.load_state_dict({"source": state["source"], "used": None})
 
     def close(self) -> None:
         """Stop the physics workers."""
