@@ -1,8 +1,9 @@
-"""Episodes drawn from an env's episode source a block at a time, with their look blocks, handed out in order.
+"""Episodes drawn from an env's episode source a block at a time, made ready for the env, handed out in order.
 
 An env resets a few envs a step (~3 of 64 under random actions), and drawing episodes one or two at a time costs
-most of a draw's fixed overhead per episode: the M+ sampler takes ~1.3 ms an episode at 1, ~0.34 at 64 (see
-docs/architecture.md). Building the lookahead's look blocks is likewise cheaper per episode in a block.
+most of a draw's fixed overhead per episode: the M+ sampler takes ~1.3 ms an episode at 1, ~0.3 at 32 (see
+docs/architecture.md). What the env derives from each episode (the lookahead's look blocks, the initial state as a
+simulator state) is likewise cheaper per episode in a block, and handing out consecutive rows copies nothing.
 
 Exact resume: the queue keeps the source's random state from just before it drew the current block. Restoring it
 redraws the same block and skips what was handed out, so the source ends in the state it had.
@@ -10,10 +11,36 @@ redraws the same block and skips what was handed out, so the source ends in the 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from mhc.env.observations import look_block
 from mhc.episodes import EpisodeBatch
+from mhc.sim.world import SimState, state_from_frames
+
+
+@dataclass
+class ReadyEpisodes:
+    """Episodes with what the env derives from them once: look blocks (K, L, LOOK_WIDTH) and the initial states
+    as simulator states."""
+
+    episodes: EpisodeBatch
+    look: torch.Tensor
+    init_state: SimState
+
+    def __len__(self) -> int:
+        return self.episodes.init.shape[0]
+
+    def rows(self, sel: slice) -> ReadyEpisodes:
+        """A run of consecutive episodes (views, no copies)."""
+        return ReadyEpisodes(self.episodes.select(sel), self.look[sel], self.init_state.select(sel))
+
+
+def ready(episodes: EpisodeBatch) -> ReadyEpisodes:
+    """Episodes made ready for the env."""
+    mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # a shared mask broadcasts
+    return ReadyEpisodes(episodes, look_block(episodes.directive, mask), state_from_frames(episodes.init))
 
 
 class EpisodeQueue:
@@ -23,37 +50,35 @@ class EpisodeQueue:
         if block < 1:
             raise ValueError(f"episode block must be at least 1, got {block}")
         self.source, self.block = source, block
-        self.batch, self.look, self.used = None, None, 0
+        self.block_episodes, self.used = None, 0
         self._state_before = None
 
     def _draw(self) -> None:
         self._state_before = self.source.state_dict() if hasattr(self.source, "state_dict") else None
-        self.batch = self.source.sample(self.block)
-        mask = self.batch.mask if self.batch.mask.ndim == 3 else self.batch.mask[:, None]
-        self.look, self.used = look_block(self.batch.directive, mask), 0
+        self.block_episodes, self.used = ready(self.source.sample(self.block)), 0
 
-    def take(self, n: int) -> list[tuple[EpisodeBatch, torch.Tensor]]:
-        """The next n episodes as (episodes, look blocks) chunks, one per block they come from."""
+    def take(self, n: int) -> list[ReadyEpisodes]:
+        """The next n episodes, in chunks, one per block they come from."""
         chunks = []
         while n > 0:
-            if self.batch is None or self.used == self.block:
+            if self.block_episodes is None or self.used == self.block:
                 self._draw()
-            rows = torch.arange(self.used, min(self.block, self.used + n))
-            chunks.append((self.batch.select(rows), self.look[rows]))
-            self.used += len(rows)
-            n -= len(rows)
+            end = min(self.block, self.used + n)
+            chunks.append(self.block_episodes.rows(slice(self.used, end)))
+            n -= end - self.used
+            self.used = end
         return chunks
 
     def flush(self) -> None:
         """Drop the queued episodes: the next take draws from the source as it stands (after a reseed, say)."""
-        self.batch, self.look, self.used = None, None, 0
+        self.block_episodes, self.used = None, 0
 
     def state_dict(self) -> dict | None:
         """The source's state before the current block and how much of it was handed out (None: a source
         without state, whose draws are not restored)."""
         if not hasattr(self.source, "state_dict"):
             return None
-        if self.batch is None:
+        if self.block_episodes is None:
             return {"source": self.source.state_dict(), "used": None}
         return {"source": self._state_before, "used": self.used}
 

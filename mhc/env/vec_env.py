@@ -17,14 +17,14 @@ from pathlib import Path
 import torch
 
 from mhc.env.actions import ActionMap, TorqueEstimate
-from mhc.env.episode_queue import EpisodeQueue
+from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, pose_features, turn_look
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.episodes import EpisodeBatch
 from mhc.layout import LAYOUT
 from mhc.rewards import compute_energy_cost, compute_reward, compute_tracking_reward
 from mhc.sim.pool import PhysicsPool
-from mhc.sim.world import PhysicsConfig, frames_from_tensors, state_from_frames, state_tensors
+from mhc.sim.world import PhysicsConfig, frames_from_tensors, state_tensors
 
 
 @dataclass(frozen=True)
@@ -116,22 +116,24 @@ class HumanoidVecEnv:
         self.fallen_start = torch.zeros(n, dtype=torch.bool)
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
-        self._compiled = torch.compile(after_physics, dynamic=False) if config.compiled else None
+        # the post-physics work at fixed shapes; the observations of the few envs reset in a step at any count
+        self._compiled = {after_physics: torch.compile(after_physics, dynamic=False),
+                          observation: torch.compile(observation, dynamic=True)} if config.compiled else {}  # fmt: skip
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
             # and inductor's own deprecation notice is not the user's to act on
             warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
             warnings.filterwarnings("ignore", message="`torch._prims_common.check` is deprecated")
 
-    def _after_physics(self, *args) -> dict[str, torch.Tensor]:
-        """after_physics, compiled when the config asks for it; a machine where compiling fails (no C++
-        compiler) warns once and goes on eager."""
-        if self._compiled is not None:
+    def _run(self, kernel, *args):
+        """kernel (after_physics or observation), compiled when the config asks for it; a machine where
+        compiling fails (no C++ compiler) warns once and goes on eager."""
+        if kernel in self._compiled:
             try:
-                return self._compiled(*args)
+                return self._compiled[kernel](*args)
             except torch._dynamo.exc.BackendCompilerFailed as error:
                 warnings.warn(f"env: torch.compile failed, the env goes on eager ({str(error)[:200]})", stacklevel=2)
-                self._compiled = None
-        return after_physics(*args)
+                self._compiled = {}
+        return kernel(*args)
 
     @staticmethod
     def observation_size_for(config: EnvConfig) -> int:
@@ -150,22 +152,22 @@ class HumanoidVecEnv:
     def _start_next(self, env_ids: torch.Tensor) -> None:
         """Start the queue's next episodes in envs env_ids."""
         start = 0
-        for episodes, look in self.queue.take(len(env_ids)):
-            count = episodes.init.shape[0]
-            self.start_episodes(env_ids[start : start + count], episodes, look)
-            start += count
+        for chunk in self.queue.take(len(env_ids)):
+            self._start_ready(env_ids[start : start + len(chunk)], chunk)
+            start += len(chunk)
 
-    def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch, look: torch.Tensor | None = None) -> None:
-        """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0. look: the
-        episodes' look blocks when already built (the queue builds them per block)."""
+    def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
+        """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
+        self._start_ready(env_ids, ready(episodes))
+
+    def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
+        episodes, look = chunk.episodes, chunk.look
         length = episodes.directive.shape[1]
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
         # row by row into the buffers, each directive padded with its last frame: one copy of every value (the
         # padded batch built first and scattered was two), and a shared mask is broadcast, never expanded
         per_frame = episodes.mask.ndim == 3
-        if look is None:
-            look = look_block(episodes.directive, episodes.mask if per_frame else episodes.mask[:, None])
         for k, i in enumerate(env_ids.tolist()):
             for buffer, values in ((self.directive, episodes.directive[k]), (self.look, look[k]),
                                    (self.mask, episodes.mask[k] if per_frame else None)):  # fmt: skip
@@ -178,7 +180,7 @@ class HumanoidVecEnv:
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
         self.fallen_start[env_ids] = episodes.fallen
-        self.pool.reset(env_ids.numpy(), state_from_frames(episodes.init))
+        self.pool.reset(env_ids.numpy(), chunk.init_state)
         self.frames[env_ids] = episodes.init.float()
 
     # -- stepping -------------------------------------------------------------------------------------------
@@ -194,7 +196,7 @@ class HumanoidVecEnv:
         target_quat = self.actions.to_joint_quat(action)
         self.pool.step(target_quat.double().numpy())
         self.t += 1
-        out = self._after_physics(state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
+        out = self._run(after_physics, state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
                                   self.directive, self.mask, self.look, self.t, action, self.prev_action, target_quat,
                                   self.terminate_on_fall, self.torque, self.config.horizon)  # fmt: skip
         self.frames, self.prev_action = out.pop("frames"), action
@@ -217,7 +219,7 @@ class HumanoidVecEnv:
     def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
         ids = torch.arange(self.num_envs) if env_ids is None else env_ids
-        return observation(self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
+        return self._run(observation, self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
 
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 

@@ -45,8 +45,7 @@ def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> 
     flags = buffers.arrays["reset_flag"][rows]
     if command == "reset":  # only the reset rows change: read them alone, and they touch nothing yet
         reset, which = buffers.state("reset", rows), np.flatnonzero(flags)
-        for i in which:
-            world.reset(int(i), reset, int(i))
+        world.reset_many(which.tolist(), reset, which)
         world.read_state(buffers.state("state", rows), which)
         buffers.arrays["contacts"][rows][which] = False
         return world

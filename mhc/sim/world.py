@@ -70,6 +70,10 @@ class SimState:
     joint_quat: np.ndarray
     dof_vel: np.ndarray
 
+    def select(self, rows) -> SimState:
+        """The states at rows (an index or a slice)."""
+        return SimState(*(getattr(self, f.name)[rows] for f in fields(SimState)))
+
 
 HUMANOID_SPACING = 20.0  # m between humanoids in one world
 
@@ -150,21 +154,28 @@ class BulletWorld:
                 p.setJointMotorControl2(h.id, j, p.VELOCITY_CONTROL, force=0, physicsClientId=self.client)
 
     def reset(self, index: int, state: SimState, row: int = 0) -> None:
-        """Put humanoid `index` in row `row` of `state` (pose and velocities), with every joint's position and
-        velocity in one batched PyBullet reset."""
-        h, c = self.humanoids[index], self.client
-        quat = state.root_quat[row]
-        rot = np.asarray(p.getMatrixFromQuaternion(quat.tolist())).reshape(3, 3)
-        com = rot @ h.base_com  # PyBullet places the base, and gives its velocity, at the pelvis COM
-        p.resetBasePositionAndOrientation(h.id, (state.root_pos[row] + self.offsets[index] + com).tolist(),
-                                          quat.tolist(), physicsClientId=c)  # fmt: skip
-        omega = state.root_ang_vel[row]
-        v_com = state.root_lin_vel[row] + np.cross(omega, com)
-        p.resetBaseVelocity(h.id, v_com.tolist(), omega.tolist(), physicsClientId=c)
-        velocities = state.dof_vel[row].tolist()
-        p.resetJointStatesMultiDof(h.id, self.joints, self.pd_targets(state.joint_quat[row]),
-                                   targetVelocities=[velocities[a:b] for a, b in self._velocity_slices],
-                                   physicsClientId=c)  # fmt: skip
+        """Put humanoid `index` in row `row` of `state` (pose and velocities)."""
+        self.reset_many([index], state, [row])
+
+    def reset_many(self, indices, state: SimState, rows) -> None:
+        """Put humanoids `indices` in rows `rows` of `state` (pose and velocities): the base frames and joint
+        targets converted for all of them at once, then per humanoid every joint's position and velocity in one
+        batched PyBullet reset."""
+        c, rows, indices = self.client, np.asarray(rows, dtype=np.int64), np.asarray(indices, dtype=np.int64)
+        quat = state.root_quat[rows]
+        com = _rotate(quat, self.humanoids[0].base_com)  # PyBullet places the base, and gives its velocity, at the COM
+        omega = state.root_ang_vel[rows]
+        base_pos = (state.root_pos[rows] + self.offsets[indices] + com).tolist()
+        base_vel = (state.root_lin_vel[rows] + np.cross(omega, com)).tolist()
+        targets = self.pd_targets_batch(state.joint_quat[rows])
+        velocities = state.dof_vel[rows].tolist()
+        for k, index in enumerate(indices.tolist()):
+            h = self.humanoids[index]
+            p.resetBasePositionAndOrientation(h.id, base_pos[k], quat[k].tolist(), physicsClientId=c)
+            p.resetBaseVelocity(h.id, base_vel[k], omega[k].tolist(), physicsClientId=c)
+            p.resetJointStatesMultiDof(h.id, self.joints, targets[k],
+                                       targetVelocities=[velocities[k][a:b] for a, b in self._velocity_slices],
+                                       physicsClientId=c)  # fmt: skip
 
     def step(self, joint_targets: np.ndarray | None) -> None:
         """Advance one control step toward targets (N, J, 4) local quaternions; None = no torques (limp).

@@ -1,14 +1,18 @@
-"""The episode queue: the source's own draws in order, look blocks as the observation module builds them, and
-an exact resume from the middle of a block."""
+"""The episode queue: the source's own draws in order, look blocks and initial simulator states as the
+observation and simulation modules build them, and an exact resume from the middle of a block."""
 
 from __future__ import annotations
 
+from dataclasses import fields
+
+import numpy as np
 import torch
 
 from mhc.augment import MPlus, build_pairs
 from mhc.env.episode_queue import EpisodeQueue
 from mhc.env.observations import look_block
 from mhc.episodes import EpisodeSampler
+from mhc.sim.world import SimState, state_from_frames
 
 
 def _sampler(dataset, seed: int = 4) -> EpisodeSampler:
@@ -16,7 +20,7 @@ def _sampler(dataset, seed: int = 4) -> EpisodeSampler:
 
 
 def _directives(chunks) -> torch.Tensor:
-    return torch.cat([episodes.directive for episodes, _ in chunks])
+    return torch.cat([chunk.episodes.directive for chunk in chunks])
 
 
 def test_the_queue_hands_out_the_sources_blocks_in_order_with_their_look_blocks(deepmimic_dataset):
@@ -26,9 +30,11 @@ def test_the_queue_hands_out_the_sources_blocks_in_order_with_their_look_blocks(
     blocks = [reference.sample(4) for _ in range(3)]
     assert torch.equal(torch.cat([_directives(chunks) for chunks in taken]),
                        torch.cat([b.directive for b in blocks])[:11])  # fmt: skip
-    episodes, look = taken[2][1]  # the third take's second chunk: the first two episodes of block 2
-    assert torch.equal(look, look_block(blocks[1].directive[:2], blocks[1].mask[:2, None]))
-    assert torch.equal(episodes.mask, blocks[1].mask[:2])
+    chunk = taken[2][1]  # the third take's second chunk: the first two episodes of block 2
+    assert torch.equal(chunk.look, look_block(blocks[1].directive[:2], blocks[1].mask[:2, None]))
+    assert torch.equal(chunk.episodes.mask, blocks[1].mask[:2])
+    expected = state_from_frames(blocks[1].init[:2])
+    assert all(np.array_equal(getattr(chunk.init_state, f.name), getattr(expected, f.name)) for f in fields(SimState))
 
 
 def test_a_queue_restored_mid_block_continues_with_the_same_episodes_and_source_state(deepmimic_dataset):
