@@ -3,12 +3,12 @@ reward of the controller (mean action, 8 fixed starts, 90 frames, no early termi
 policy's.
 
 The run isolates the PPO learner: tracking reward only (style weight 0; the discriminators still train), lr 3e-4,
-8 epochs, fp32. Measured on the 2-core dev machine, 98 iterations (~1.5 min): seed 0 0.0456 -> 0.0532, seed 1
-0.0460 -> 0.0591, seed 2 0.0462 -> 0.0553 (rises of 0.008, 0.013, 0.009) with episodes drawn in blocks (the
-env's episode queue); 0.018, 0.013 and 0.012 before it, with the same episode law but other draws. The control,
-lr 0 (the observation normaliser still updates, so the policy's outputs still move): 0.0006 and 0.0002 (seeds 0,
-1). The margin asserted, 0.005, is over 8x the control's change and below every rise measured; the run is
-deterministic for a torch build and thread count. With the default mix (style 0.5) the same budget moves it by
+8 epochs, fp32. Measured on the 2-core dev machine, 98 iterations (~1.5 min): seed 0 0.0455 -> 0.0582, seed 1
+0.0460 -> 0.0549, seed 2 0.0462 -> 0.0638 (rises of 0.013, 0.009, 0.018). The rises move with any change to
+the draws or to the physics' rounding: 0.008, 0.013, 0.009 with the episode queue before the batched resets,
+0.018, 0.013, 0.012 before the queue. The control, lr 0 (the observation normaliser still updates, so the
+policy's outputs still move): 0.0006 and 0.0002 (seeds 0, 1). The margin asserted, 0.005, is over 8x the
+control's change and below every rise measured; the run is deterministic for a torch build and thread count. With the default mix (style 0.5) the same budget moves it by
 under 0.001.
 """
 
