@@ -4,7 +4,7 @@ Candidates: every 2nd frame of the embedded clips with both feet within 12 cm of
 0.7 m and moving slower than 0.3 m/s, reset with zero velocities. Each is held for 10 s; a pose falls when the
 pelvis drops below 0.6 m or a body other than the feet touches the ground. Prints, per setting, how many stood
 and the longest-standing frames.
-usage: python benchmarks/bench_stand.py   (~80 s on 2 cores)
+usage: python benchmarks/bench_stand.py   (~90 s on 2 cores)
 """
 
 from __future__ import annotations
@@ -21,8 +21,10 @@ from mhc.sim.world import BulletWorld, PhysicsConfig, state_from_frames
 
 SECONDS = 10.0
 FEET = [body_index("right_foot"), body_index("left_foot")]
-CONFIGS = (("stable_pd", 60, 10), ("stable_pd", 120, 10), ("stable_pd", 240, 50),
-           ("servo", 60, 10), ("servo", 60, 150), ("servo", 60, 200), ("servo", 60, 300), ("servo", 240, 150))  # fmt: skip
+# (actuator, physics Hz, solver iterations, gain scale)
+CONFIGS = (("stable_pd", 60, 10, 1.0), ("stable_pd", 60, 10, 4.0), ("stable_pd", 120, 10, 1.0),
+           ("stable_pd", 240, 50, 1.0), ("servo", 60, 10, 1.0), ("servo", 60, 150, 1.0), ("servo", 60, 200, 1.0),
+           ("servo", 60, 300, 1.0), ("servo", 240, 150, 1.0))  # fmt: skip
 
 
 def standing_candidates(dataset) -> tuple[torch.Tensor, list[str]]:
@@ -64,10 +66,11 @@ def main() -> None:
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     frames, names = standing_candidates(dataset)
     print(f"{len(frames)} candidate frames (both feet down, pelvis slow)")
-    for actuator, hz, iterations in CONFIGS:
-        up = seconds_standing(PhysicsConfig(actuator=actuator, physics_hz=hz, solver_iterations=iterations), frames)
+    for actuator, hz, iterations, gain in CONFIGS:
+        config = PhysicsConfig(actuator=actuator, physics_hz=hz, solver_iterations=iterations, gain_scale=gain)
+        up = seconds_standing(config, frames)
         best = ", ".join(f"{names[i]} {up[i]:.1f} s" for i in np.argsort(-up, kind="stable")[:3])
-        print(f"{actuator:>9} {hz:>4} Hz {iterations:>4} iterations: {int((up >= SECONDS).sum()):>2} stood "
+        print(f"{actuator:>9} {hz:>4} Hz {iterations:>4} iterations gains x{gain:g}: {int((up >= SECONDS).sum()):>2} stood "
               f"{SECONDS:.0f} s; longest: {best}", flush=True)  # fmt: skip
 
 
