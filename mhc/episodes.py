@@ -40,6 +40,25 @@ class EpisodeBatch:
         return EpisodeBatch(self.init[rows], self.directive[rows], self.mask[rows], self.preset[rows], self.fallen[rows])
 
 
+@dataclass
+class DrawnEpisodes:
+    """Episodes drawn but not yet written out: init (N, F), mask (N, F), preset (N,), fallen (N,) as in
+    EpisodeBatch, and for each episode its directive's recipe (EpisodeSampler.frames writes any range of it) of
+    `length` frames."""
+
+    init: torch.Tensor
+    mask: torch.Tensor
+    preset: torch.Tensor
+    fallen: torch.Tensor
+    recipes: list
+    length: int
+
+    def select(self, rows: slice) -> DrawnEpisodes:
+        """A run of consecutive episodes."""
+        return DrawnEpisodes(self.init[rows], self.mask[rows], self.preset[rows], self.fallen[rows],
+                             self.recipes[rows], self.length)  # fmt: skip
+
+
 def save_fallen_bank(path, frames: torch.Tensor) -> None:
     """Write resting fallen states (K, F) (the env stage makes them with physics)."""
     if frames.ndim != 2 or frames.shape[1] != LAYOUT.size or frames.shape[0] == 0:
@@ -99,49 +118,73 @@ class EpisodeSampler:
 
     def sample(self, n: int) -> EpisodeBatch:
         """n training episodes."""
-        directive = torch.empty(n, self.length, LAYOUT.size)
-        for start in range(0, n, _BLOCK):  # fill and turn block by block while the block is still in cache
+        drawn = self.draw(n)
+        return EpisodeBatch(drawn.init, self.frames(drawn.recipes, 0, self.length), drawn.mask, drawn.preset,
+                            drawn.fallen)  # fmt: skip
+
+    def draw(self, n: int) -> DrawnEpisodes:
+        """n training episodes with their directives still to be written (`frames`): the same random draws, in
+        the same order, as `sample(n)`, so a drawn episode's frames are those sample would have given."""
+        recipes = [self._recipe() for _ in range(n)]
+        # a directive starts at its first piece's pivot (turned about itself and placed there)
+        start_xy = torch.tensor([r[0][4:6] for r in recipes], dtype=torch.float64).float().reshape(n, 2)
+        init, fallen = self._initial_states(n, start_xy)
+        mask, preset = self.masks.sample(n, self.generator)
+        return DrawnEpisodes(init, mask, preset, fallen, recipes, self.length)
+
+    def frames(self, recipes: list, lo: int, hi: int) -> torch.Tensor:
+        """Directive frames lo..hi-1 (n, hi - lo, F) of drawn episodes' recipes: the pieces' raw frames copied,
+        then turned, block by block while the block is still in cache."""
+        length = hi - lo
+        directive = torch.empty(len(recipes), length, LAYOUT.size)
+        for start in range(0, len(recipes), _BLOCK):
             block = directive[start : start + _BLOCK]
             count = block.shape[0]
-            angle, pivot, target = (
-                np.empty((count, self.length)),
-                np.empty((count, self.length, 2)),
-                np.empty((count, self.length, 2)),
-            )
+            angle, pivot, target = np.empty((count, length)), np.empty((count, length, 2)), np.empty((count, length, 2))
             for i in range(count):
-                self._fill_directive(block[i], angle[i], pivot[i], target[i])
-            rows = count * self.length
+                self._write(recipes[start + i], lo, hi, block[i], angle[i], pivot[i], target[i])
+            rows = count * length
             params = [torch.from_numpy(a).float().reshape(rows, -1) for a in (angle, pivot, target)]
             yaw_frames(block.view(rows, -1), params[0][:, 0], params[1], params[2], inplace=True)
-        init, fallen = self._initial_states(n, directive[:, 0, _ROOT_XY])
-        mask, preset = self.masks.sample(n, self.generator)
-        return EpisodeBatch(init, directive, mask, preset, fallen)
+        return directive
 
-    def _fill_directive(self, out: torch.Tensor, angle: np.ndarray, pivot: np.ndarray, target: np.ndarray) -> None:
-        """Copy one episode's pieces (raw frames) into out (L, F) and write each frame's yaw, pivot and target."""
-        filled, end_xy = 0, None
+    def _recipe(self) -> list[tuple]:
+        """One episode's pieces, in order: (M+ entry, first frame, frames, yaw, pivot x, pivot y, goal x, goal y);
+        each piece turns by its yaw about its first frame's root (the pivot) and starts at the goal, where the
+        previous piece ended."""
+        pieces, filled, end_xy = [], 0, None
         entries = self.rng.choice(len(self.weights), size=8, p=self.weights)  # rarely more than 3 are needed
         lengths = self.rng.integers(self.piece_frames[0], self.piece_frames[1] + 1, size=8)
         turns = self.rng.uniform(0.0, 2.0 * math.pi, size=8)
         k = 0
         while filled < self.length:
-            motion = self.mplus.get(int(entries[k % 8]))
+            entry = int(entries[k % 8])
+            motion = self.mplus.get(entry)
             count = min(int(lengths[k % 8]), self.length - filled, motion.num_frames)
             start = int(self.rng.integers(0, motion.num_frames - count + 1))
-            out[filled : filled + count] = motion.frames[start : start + count]
             xy = self._root_xy(motion)[[start, start + count - 1]]
             a = float(turns[k % 8])
             goal = xy[0] if end_xy is None else end_xy
-            angle[filled : filled + count], pivot[filled : filled + count], target[filled : filled + count] = (
-                a,
-                xy[0],
-                goal,
-            )
+            pieces.append((entry, start, count, a, float(xy[0, 0]), float(xy[0, 1]), float(goal[0]), float(goal[1])))
             c, s = math.cos(a), math.sin(a)
             d = xy[1] - xy[0]
             end_xy = np.array((c * d[0] - s * d[1], s * d[0] + c * d[1])) + goal
             filled += count
             k += 1
+        return pieces
+
+    def _write(self, recipe: list[tuple], lo: int, hi: int, out: torch.Tensor, angle: np.ndarray, pivot: np.ndarray,
+               target: np.ndarray) -> None:  # fmt: skip
+        """Copy the raw frames lo..hi-1 of a recipe into out (hi - lo, F) and write each frame's yaw, pivot and
+        target."""
+        offset = 0
+        for entry, start, count, a, px, py, gx, gy in recipe:
+            a0, a1 = max(lo, offset), min(hi, offset + count)
+            if a0 < a1:
+                motion = self.mplus.get(entry)
+                out[a0 - lo : a1 - lo] = motion.frames[start + a0 - offset : start + a1 - offset]
+                angle[a0 - lo : a1 - lo], pivot[a0 - lo : a1 - lo], target[a0 - lo : a1 - lo] = a, (px, py), (gx, gy)
+            offset += count
 
     def _root_xy(self, motion) -> np.ndarray:
         """Root xy (T, 2) of an M+ motion as numpy, cached by identity (pieces need only their two ends)."""

@@ -5,6 +5,11 @@ most of a draw's fixed overhead per episode: the M+ sampler takes ~1.3 ms an epi
 docs/architecture.md). What the env derives from each episode (the lookahead's look blocks, the initial state as a
 simulator state) is likewise cheaper per episode in a block, and handing out consecutive rows copies nothing.
 
+A source that can draw episodes without writing their directives (`draw(k)`, then `frames(recipes, lo, hi)`, as
+the M+ sampler can) is drawn that way: the env writes each directive a chunk at a time as the episode gets there,
+and an episode that ends early (a fall: ~18 steps on average under random actions) never has its other ~270
+frames written, turned or made into look blocks.
+
 Exact resume: the queue keeps the source's random state from just before it drew the current block. Restoring it
 redraws the same block and skips what was handed out, so the source ends in the state it had.
 """
@@ -16,35 +21,49 @@ from dataclasses import dataclass
 import torch
 
 from mhc.env.observations import look_block
-from mhc.episodes import EpisodeBatch
+from mhc.episodes import DrawnEpisodes, EpisodeBatch
 from mhc.sim.world import SimState, state_from_frames
 
 
 @dataclass
 class ReadyEpisodes:
-    """Episodes with what the env derives from them once: look blocks (K, L, LOOK_WIDTH) and the initial states
-    as simulator states."""
+    """Episodes with what the env derives from them once: look blocks (K, L, LOOK_WIDTH; None for drawn
+    episodes, whose frames the env writes as it goes) and the initial states as simulator states."""
 
-    episodes: EpisodeBatch
-    look: torch.Tensor
+    episodes: EpisodeBatch | DrawnEpisodes
+    look: torch.Tensor | None
     init_state: SimState
 
     def __len__(self) -> int:
         return self.episodes.init.shape[0]
 
+    @property
+    def drawn(self) -> bool:
+        """Whether the directives are still to be written (source.frames)."""
+        return isinstance(self.episodes, DrawnEpisodes)
+
     def rows(self, sel: slice) -> ReadyEpisodes:
         """A run of consecutive episodes (views, no copies)."""
-        return ReadyEpisodes(self.episodes.select(sel), self.look[sel], self.init_state.select(sel))
+        look = None if self.look is None else self.look[sel]
+        return ReadyEpisodes(self.episodes.select(sel), look, self.init_state.select(sel))
 
 
-def ready(episodes: EpisodeBatch) -> ReadyEpisodes:
+def ready(episodes: EpisodeBatch | DrawnEpisodes) -> ReadyEpisodes:
     """Episodes made ready for the env."""
+    if isinstance(episodes, DrawnEpisodes):
+        return ReadyEpisodes(episodes, None, state_from_frames(episodes.init))
     mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # a shared mask broadcasts
     return ReadyEpisodes(episodes, look_block(episodes.directive, mask), state_from_frames(episodes.init))
 
 
+def draws_lazily(source) -> bool:
+    """Whether a source can draw episodes and write their frames later."""
+    return hasattr(source, "draw") and hasattr(source, "frames")
+
+
 class EpisodeQueue:
-    """Episodes of `source.sample(k)` drawn `block` at a time; `take(n)` hands out the next n."""
+    """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time; `take(n)` hands out the
+    next n."""
 
     def __init__(self, source, block: int):
         if block < 1:
@@ -55,7 +74,8 @@ class EpisodeQueue:
 
     def _draw(self) -> None:
         self._state_before = self.source.state_dict() if hasattr(self.source, "state_dict") else None
-        self.block_episodes, self.used = ready(self.source.sample(self.block)), 0
+        drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
+        self.block_episodes, self.used = ready(drawn), 0
 
     def take(self, n: int) -> list[ReadyEpisodes]:
         """The next n episodes, in chunks, one per block they come from."""

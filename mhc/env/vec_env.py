@@ -32,7 +32,8 @@ class EnvConfig:
     """horizon: lookahead frames H; episode_length: directive frames L per episode; early_termination: end
     episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
     catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions); episode_block: episodes drawn from
-    the source at a time (at most num_envs; see mhc.env.episode_queue); compiled: run the post-physics work
+    the source at a time (at most num_envs; see mhc.env.episode_queue); chunk_frames: frames of a drawn
+    episode's directive written at a time, as the episode reaches them; compiled: run the post-physics work
     (after_physics) as one torch.compile'd kernel, for long runs: it compiles in ~7 s from inductor's disk cache
     (~50 s the first time) and then saves ~3.7 ms a step at N = 64 (5.9 ms eager)."""
 
@@ -42,6 +43,7 @@ class EnvConfig:
     no_termination_fraction: float = 0.0
     action_centre: str = "zero"
     episode_block: int = 32
+    chunk_frames: int = 64
     compiled: bool = False
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
@@ -92,8 +94,9 @@ def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev
 
 class HumanoidVecEnv:
     """num_envs humanoids over `workers` physics processes (the env logic stays in this process; see
-    mhc.env.sharded for whole envs in workers); episodes come from `source.sample(k)` (an EpisodeSampler, or
-    anything returning an EpisodeBatch)."""
+    mhc.env.sharded for whole envs in workers); episodes come from `source.sample(k)` (anything returning an
+    EpisodeBatch), or from `source.draw(k)` and `source.frames` where the source has them (an EpisodeSampler):
+    then each directive is written chunk_frames at a time as its episode gets there (see mhc.env.episode_queue)."""
 
     def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
         self.num_envs, self.source, self.config = num_envs, source, config
@@ -106,6 +109,8 @@ class HumanoidVecEnv:
         self.mask = torch.zeros(n, length, LAYOUT.size, dtype=torch.bool)
         self.look = torch.zeros(n, length, LOOK_WIDTH)  # look_block of each directive frame, for observations
         self.last_frame = torch.zeros(n, dtype=torch.long)  # index of each directive's real last frame
+        self.written = torch.zeros(n, dtype=torch.long)  # directive frames written so far (padding included)
+        self.recipes: list = [None] * n  # a drawn episode's recipe, while frames of it are still to be written
         self.t = torch.zeros(n, dtype=torch.long)
         self.frames = torch.zeros(n, LAYOUT.size)
         self.prev_action = torch.zeros(n, 28)
@@ -161,27 +166,56 @@ class HumanoidVecEnv:
         self._start_ready(env_ids, ready(episodes))
 
     def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
-        episodes, look = chunk.episodes, chunk.look
-        length = episodes.directive.shape[1]
+        episodes = chunk.episodes
+        length = episodes.length if chunk.drawn else episodes.directive.shape[1]
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
-        # row by row into the buffers, each directive padded with its last frame: one copy of every value (the
-        # padded batch built first and scattered was two), and a shared mask is broadcast, never expanded
         per_frame = episodes.mask.ndim == 3
-        for k, i in enumerate(env_ids.tolist()):
-            for buffer, values in ((self.directive, episodes.directive[k]), (self.look, look[k]),
-                                   (self.mask, episodes.mask[k] if per_frame else None)):  # fmt: skip
-                if values is None:
-                    buffer[i] = episodes.mask[k]
-                    continue
-                buffer[i, :length] = values
-                buffer[i, length:] = values[-1]
+        for k, i in enumerate(env_ids.tolist()):  # row by row: one copy of every value; a shared mask broadcasts
+            if per_frame:
+                self._put_padded(self.mask, i, episodes.mask[k])
+            else:
+                self.mask[i] = episodes.mask[k]
+            if chunk.drawn:
+                self.recipes[i] = episodes.recipes[k]
+            else:
+                self._put_padded(self.directive, i, episodes.directive[k])
+                self._put_padded(self.look, i, chunk.look[k])
+        self.written[env_ids] = 0 if chunk.drawn else self.directive.shape[1]
         self.last_frame[env_ids] = length - 1
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
         self.fallen_start[env_ids] = episodes.fallen
         self.pool.reset(env_ids.numpy(), chunk.init_state)
         self.frames[env_ids] = episodes.init.float()
+        if chunk.drawn:
+            self._write_ahead(env_ids)
+
+    @staticmethod
+    def _put_padded(buffer: torch.Tensor, i: int, values: torch.Tensor) -> None:
+        """Row i of a per-frame buffer from a directive's values (L, ...), padded with its last frame."""
+        buffer[i, : values.shape[0]] = values
+        buffer[i, values.shape[0] :] = values[-1]
+
+    def _write_ahead(self, env_ids: torch.Tensor) -> None:
+        """Write the next chunk_frames frames of drawn directives (directive and look blocks), and the padding
+        after a directive's last frame; envs at the same point share one call to the source."""
+        groups: dict[int, list[int]] = {}
+        for i in env_ids.tolist():
+            groups.setdefault(int(self.written[i]), []).append(i)
+        for lo, rows in groups.items():
+            length = int(self.last_frame[rows[0]]) + 1  # drawn episodes of one source share their length
+            hi = min(length, lo + self.config.chunk_frames)
+            frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
+            look = look_block(frames, self.mask[rows, :1])  # a drawn episode's mask is one for all its frames
+            self.directive[rows, lo:hi], self.look[rows, lo:hi] = frames, look
+            if hi == length:  # the rest is the last frame again, and nothing is left to write
+                self.directive[rows, hi:] = frames[:, -1:]
+                self.look[rows, hi:] = look[:, -1:]
+                for i in rows:
+                    self.recipes[i] = None
+                hi = self.directive.shape[1]
+            self.written[rows] = hi
 
     # -- stepping -------------------------------------------------------------------------------------------
 
@@ -196,6 +230,9 @@ class HumanoidVecEnv:
         target_quat = self.actions.to_joint_quat(action)
         self.pool.step(target_quat.double().numpy())
         self.t += 1
+        behind = torch.nonzero(self.t + self.config.horizon >= self.written).squeeze(1)  # frames t..t+H are read
+        if len(behind):
+            self._write_ahead(behind)
         out = self._run(after_physics, state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
                                   self.directive, self.mask, self.look, self.t, action, self.prev_action, target_quat,
                                   self.terminate_on_fall, self.torque, self.config.horizon)  # fmt: skip
@@ -223,7 +260,8 @@ class HumanoidVecEnv:
 
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 
-    _BUFFERS = ("directive", "mask", "last_frame", "t", "frames", "prev_action", "terminate_on_fall", "fallen_start")
+    _BUFFERS = ("directive", "mask", "written", "last_frame", "t", "frames", "prev_action", "terminate_on_fall",
+                "fallen_start")
 
     def state_dict(self, scratch_prefix: str) -> dict:
         """Everything needed to continue exactly: env buffers, the episode source's RNG state, and each physics
@@ -235,16 +273,23 @@ class HumanoidVecEnv:
         for path in paths:
             Path(path).unlink()
         state = {name: getattr(self, name).clone() for name in self._BUFFERS}
-        return {**state, "blowups": self.blowups, "physics": physics, "episodes": self.queue.state_dict()}
+        return {**state, "blowups": self.blowups, "physics": physics, "episodes": self.queue.state_dict(),
+                "recipes": list(self.recipes)}  # fmt: skip
 
     def load_state_dict(self, state: dict, scratch_prefix: str) -> None:
         """Restore a state_dict of an env with the same num_envs, workers and config."""
+        if "written" not in state:  # a snapshot from before drawn episodes: every directive written whole
+            state = {**state, "written": torch.full_like(self.written, self.directive.shape[1]),
+                     "recipes": [None] * self.num_envs}  # fmt: skip
         for name in self._BUFFERS:
             if getattr(self, name).shape != state[name].shape:
                 raise ValueError(f"env {name} {tuple(state[name].shape)} does not fit this env's "
                                  f"{tuple(getattr(self, name).shape)}")  # fmt: skip
             getattr(self, name).copy_(state[name])
         self.look.copy_(look_block(self.directive, self.mask))  # derived, so not in the snapshot
+        if len(state["recipes"]) != self.num_envs:
+            raise ValueError(f"snapshot of {len(state['recipes'])} env recipes, this env has {self.num_envs} envs")
+        self.recipes = list(state["recipes"])
         if len(state["physics"]) != len(self.pool.rows):
             raise ValueError(f"snapshot of {len(state['physics'])} physics workers, this env has {len(self.pool.rows)}")
         for path, data in zip(self.pool.snapshot_paths(scratch_prefix), state["physics"], strict=True):

@@ -149,6 +149,24 @@ def test_the_env_lookahead_equals_the_whole_frame_yaw_under_shared_and_per_frame
                 obs = env.step(torch.zeros(2, 28))[0]
 
 
+def test_drawn_directives_are_written_a_chunk_ahead_and_equal_the_samplers_own(deepmimic_dataset):
+    """The env writes a drawn episode's directive chunk_frames at a time, always past the H frames a step reads;
+    what it has written is the sampler's sample of the same draws, and the end is padded with the last frame."""
+    mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
+    sampler, reference = (EpisodeSampler(mplus, 60, (20, 40), p_fallen=0.0, seed=7) for _ in range(2))
+    config = EnvConfig(episode_length=60, horizon=5, early_termination=False, episode_block=2, chunk_frames=16)
+    expected = reference.sample(2).directive
+    with HumanoidVecEnv(2, sampler, config) as env:
+        env.reset()
+        assert env.written.tolist() == [16, 16]
+        for _ in range(58):
+            env.step(torch.zeros(2, 28))
+            written = int(env.written[0])
+            assert (env.written > env.t + 5).all()
+            assert torch.equal(env.directive[:, : min(written, 60)], expected[:, : min(written, 60)])
+        assert env.written.tolist() == [65, 65] and torch.equal(env.directive[:, 60:], expected[:, -1:].expand(-1, 5, -1))
+
+
 def test_blowups_are_detected_by_hand_built_cases():
     frames = torch.zeros(3, LAYOUT.size)
     frames[1, 0] = float("nan")
