@@ -14,8 +14,15 @@ import torch
 
 from mhc.augment import MPlus, build_pairs, yaw_frames
 from mhc.env.actions import ActionMap, TorqueEstimate, dof_ranges
-from mhc.env.observations import (LOOK_INDEX, LOOK_SIZE, MASK_BITS, MASK_BLOCKS, POSE_SIZE, lookahead_features,
-                                  pose_features)
+from mhc.env.observations import (
+    LOOK_INDEX,
+    LOOK_SIZE,
+    MASK_BITS,
+    MASK_BLOCKS,
+    POSE_SIZE,
+    lookahead_features,
+    pose_features,
+)
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeBatch, EpisodeSampler, FixedEpisodes
