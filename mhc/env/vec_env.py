@@ -121,20 +121,23 @@ class HumanoidVecEnv:
         self.fallen_start = torch.zeros(n, dtype=torch.bool)
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
-        # the post-physics work at fixed shapes; the observations of the few envs reset in a step at any count
-        self._compiled = {after_physics: torch.compile(after_physics, dynamic=False),
-                          observation: torch.compile(observation, dynamic=True)} if config.compiled else {}  # fmt: skip
+        # fixed shapes: the action map and the post-physics work; any shape: the observations of the few envs reset
+        # in a step, and the look blocks of the directive chunks written in a step
+        self._compiled = {"actions": torch.compile(self.actions.to_joint_quat, dynamic=False),
+                          "after_physics": torch.compile(after_physics, dynamic=False),
+                          "observation": torch.compile(observation, dynamic=True),
+                          "look_block": torch.compile(look_block, dynamic=True)} if config.compiled else {}  # fmt: skip
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
             # and inductor's own deprecation notice is not the user's to act on
             warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
             warnings.filterwarnings("ignore", message="`torch._prims_common.check` is deprecated")
 
-    def _run(self, kernel, *args):
-        """kernel (after_physics or observation), compiled when the config asks for it; a machine where
-        compiling fails (no C++ compiler) warns once and goes on eager."""
-        if kernel in self._compiled:
+    def _run(self, name: str, kernel, *args):
+        """kernel (one of _compiled's), compiled when the config asks for it; a machine where compiling fails (no
+        C++ compiler) warns once and goes on eager."""
+        if name in self._compiled:
             try:
-                return self._compiled[kernel](*args)
+                return self._compiled[name](*args)
             except torch._dynamo.exc.BackendCompilerFailed as error:
                 warnings.warn(f"env: torch.compile failed, the env goes on eager ({str(error)[:200]})", stacklevel=2)
                 self._compiled = {}
@@ -207,7 +210,8 @@ class HumanoidVecEnv:
             length = int(self.last_frame[rows[0]]) + 1  # drawn episodes of one source share their length
             hi = min(length, lo + self.config.chunk_frames)
             frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
-            look = look_block(frames, self.mask[rows, :1])  # a drawn episode's mask is one for all its frames
+            # a drawn episode's mask is one for all its frames
+            look = self._run("look_block", look_block, frames, self.mask[rows, :1])
             self.directive[rows, lo:hi], self.look[rows, lo:hi] = frames, look
             if hi == length:  # the rest is the last frame again, and nothing is left to write
                 self.directive[rows, hi:] = frames[:, -1:]
@@ -227,13 +231,13 @@ class HumanoidVecEnv:
         trained on), "final_obs" and "frames" (the observation and the frames before an auto-reset), the
         running "blowups" count."""
         action = action.detach().float().clamp(-1.0, 1.0)
-        target_quat = self.actions.to_joint_quat(action)
+        target_quat = self._run("actions", self.actions.to_joint_quat, action)
         self.pool.step(target_quat.double().numpy())
         self.t += 1
         behind = torch.nonzero(self.t + self.config.horizon >= self.written).squeeze(1)  # frames t..t+H are read
         if len(behind):
             self._write_ahead(behind)
-        out = self._run(after_physics, state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
+        out = self._run("after_physics", after_physics, state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
                                   self.directive, self.mask, self.look, self.t, action, self.prev_action, target_quat,
                                   self.terminate_on_fall, self.torque, self.config.horizon)  # fmt: skip
         self.frames, self.prev_action = out.pop("frames"), action
@@ -256,7 +260,7 @@ class HumanoidVecEnv:
     def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
         ids = torch.arange(self.num_envs) if env_ids is None else env_ids
-        return self._run(observation, self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
+        return self._run("observation", observation, self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
 
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 
