@@ -10,7 +10,8 @@ in its bounds), stepped as its gym wrapper steps it (reward, action, physics sub
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
 Prints one row per (P workers, N envs per worker), the ratio env / bare and env / DeepMimic at 60 Hz, and the bare
 loop with one PyBullet client per humanoid instead of all of a worker's humanoids in one client.
-usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled]
+usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled] [--sizes 1 4 16 64]
+       [--workers 1 2]
 """
 
 from __future__ import annotations
@@ -122,10 +123,14 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--actuator", default="stable_pd", choices=ACTUATORS)
     parser.add_argument("--compiled", action="store_true", help="the env's post-physics work torch.compile'd")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64], help="N envs per worker")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], choices=[1, 2], help="P worker counts")
     args = parser.parse_args()
     torch.set_num_threads(1)
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     mplus = MPlus(dataset, build_pairs(dataset, 64))
+    for entry in range(len(mplus)):  # M+ entries are built on first use: build them all before any timing
+        mplus.get(entry)
     samplers = [EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
     deepmimic = {hz: deepmimic_loop(1.0 / hz, args.seconds) for hz in (60, 240)}
     print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}, "
@@ -135,11 +140,13 @@ def main() -> None:
     print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} "
           f"{'env/DeepMimic':>14} {'resets/step':>12}")  # fmt: skip
     physics = PhysicsConfig(actuator=args.actuator)
-    bare = {n: bare_loop(n, args.seconds, physics) for n in (1, 4, 16, 64)}
-    own = {n: bare_loop(n, args.seconds, physics, clients=n) for n in (4, 16, 64)}
+    bare = {n: bare_loop(n, args.seconds, physics) for n in args.sizes}
+    own = {n: bare_loop(n, args.seconds, physics, clients=n) for n in args.sizes if n > 1}
     config = EnvConfig(compiled=args.compiled, physics=physics)
     for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
-        for n in (1, 4, 16, 64):
+        if workers not in args.workers:
+            continue
+        for n in args.sizes:
             for mode in modes:
                 rate, resets = env_loop(samplers, n, workers, args.seconds, config, mode)
                 per_core = rate / workers
