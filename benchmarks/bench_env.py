@@ -106,8 +106,8 @@ def env_loop(samplers: list, n: int, workers: int, seconds: float, config: EnvCo
     with env:
         env.reset()
         generator = torch.Generator().manual_seed(0)
-        for _ in range(20):  # compiles the kernels (when asked to) outside the timed steps: the post-physics one, and the
-            # observation of reset envs at one and at several resets a step
+        for _ in range(20):  # compiles the kernels (when asked to) outside the timed steps, the dynamic-shape ones
+            # at one and at several resets a step
             env.step(torch.rand(env.num_envs, 28, generator=generator) * 2 - 1)
         steps, dones, start = 0, 0, time.perf_counter()
         while time.perf_counter() - start < seconds:

@@ -70,8 +70,8 @@ def main() -> None:
         config = PhysicsConfig(actuator=actuator, physics_hz=hz, solver_iterations=iterations, gain_scale=gain)
         up = seconds_standing(config, frames)
         best = ", ".join(f"{names[i]} {up[i]:.1f} s" for i in np.argsort(-up, kind="stable")[:3])
-        print(f"{actuator:>9} {hz:>4} Hz {iterations:>4} iterations gains x{gain:g}: {int((up >= SECONDS).sum()):>2} stood "
-              f"{SECONDS:.0f} s; longest: {best}", flush=True)  # fmt: skip
+        print(f"{actuator:>9} {hz:>4} Hz {iterations:>4} iterations gains x{gain:g}: "
+              f"{int((up >= SECONDS).sum()):>2} stood {SECONDS:.0f} s; longest: {best}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -35,9 +35,10 @@ class EpisodeBatch:
     preset: torch.Tensor
     fallen: torch.Tensor
 
-    def select(self, rows: torch.Tensor) -> EpisodeBatch:
-        """The episodes at rows (K,), as a new batch."""
-        return EpisodeBatch(self.init[rows], self.directive[rows], self.mask[rows], self.preset[rows], self.fallen[rows])
+    def select(self, rows: torch.Tensor | slice) -> EpisodeBatch:
+        """The episodes at rows (an index (K,), or a slice: views), as a batch."""
+        return EpisodeBatch(self.init[rows], self.directive[rows], self.mask[rows], self.preset[rows],
+                            self.fallen[rows])  # fmt: skip
 
 
 @dataclass

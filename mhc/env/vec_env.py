@@ -237,9 +237,10 @@ class HumanoidVecEnv:
         behind = torch.nonzero(self.t + self.config.horizon >= self.written).squeeze(1)  # frames t..t+H are read
         if len(behind):
             self._write_ahead(behind)
-        out = self._run("after_physics", after_physics, state_tensors(self.pool.state), torch.from_numpy(self.pool.contacts.copy()),
-                                  self.directive, self.mask, self.look, self.t, action, self.prev_action, target_quat,
-                                  self.terminate_on_fall, self.torque, self.config.horizon)  # fmt: skip
+        contacts = torch.from_numpy(self.pool.contacts.copy())
+        out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
+                        self.mask, self.look, self.t, action, self.prev_action, target_quat, self.terminate_on_fall,
+                        self.torque, self.config.horizon)  # fmt: skip
         self.frames, self.prev_action = out.pop("frames"), action
         fall, invalid = out["fall"], out["invalid"]
         timeout = self.t >= self.last_frame
