@@ -12,6 +12,7 @@ Prints one row per (P workers, N envs per worker), the ratio env / bare and env 
 loop with one PyBullet client per humanoid instead of all of a worker's humanoids in one client.
 usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled] [--sizes 1 4 16 64]
        [--workers 1 2]
+example: python benchmarks/bench_env.py --compiled --sizes 64 --workers 1   (one row, ~1 min)
 """
 
 from __future__ import annotations
@@ -119,13 +120,15 @@ def env_loop(samplers: list, n: int, workers: int, seconds: float, config: EnvCo
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--actuator", default="stable_pd", choices=ACTUATORS)
     parser.add_argument("--compiled", action="store_true", help="the env's post-physics work torch.compile'd")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64], help="N envs per worker")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], choices=[1, 2], help="P worker counts")
     args = parser.parse_args()
+    if min(args.sizes) < 1:
+        parser.error(f"--sizes must be at least 1 env per worker, got {min(args.sizes)}")
     torch.set_num_threads(1)
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     mplus = MPlus(dataset, build_pairs(dataset, 64))
