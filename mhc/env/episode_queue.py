@@ -6,9 +6,10 @@ docs/architecture.md). What the env derives from each episode (the lookahead's l
 simulator state) is likewise cheaper per episode in a block, and handing out consecutive rows copies nothing.
 
 A source that can draw episodes without writing their directives (`draw(k)`, then `frames(recipes, lo, hi)`, as
-the M+ sampler can) is drawn that way: the env writes each directive a chunk at a time as the episode gets there,
-and an episode that ends early (a fall: ~18 steps on average under random actions) never has its other ~270
-frames written, turned or made into look blocks.
+the M+ sampler can) is drawn that way: the queue writes the first `head` frames of a whole block's directives in
+one call, the env writes the rest a chunk at a time as the episode gets there, and an episode that ends early (a
+fall: ~18 steps on average under random actions) never has its other ~240 frames written, turned or made into look
+blocks.
 
 Exact resume: the queue keeps the source's random state from just before it drew the current block. Restoring it
 redraws the same block and skips what was handed out, so the source ends in the state it had.
@@ -27,11 +28,13 @@ from mhc.sim.world import SimState, state_from_frames
 
 @dataclass
 class ReadyEpisodes:
-    """Episodes with what the env derives from them once: look blocks (K, L, LOOK_WIDTH; None for drawn
-    episodes, whose frames the env writes as it goes) and the initial states as simulator states."""
+    """Episodes with what the env derives from them once: their first directive frames (K, W, F) and those
+    frames' look blocks (K, W, LOOK_WIDTH): all L of a sampled episode, the first `head` of a drawn one (whose other
+    frames the env writes as it goes); and the initial states as simulator states."""
 
     episodes: EpisodeBatch | DrawnEpisodes
-    look: torch.Tensor | None
+    directive: torch.Tensor
+    look: torch.Tensor
     init_state: SimState
 
     def __len__(self) -> int:
@@ -39,21 +42,30 @@ class ReadyEpisodes:
 
     @property
     def drawn(self) -> bool:
-        """Whether the directives are still to be written (source.frames)."""
+        """Whether the directives may have frames still to be written (source.frames)."""
         return isinstance(self.episodes, DrawnEpisodes)
+
+    @property
+    def length(self) -> int:
+        """Frames of each directive (all written or not)."""
+        return self.episodes.length if self.drawn else self.episodes.directive.shape[1]
 
     def rows(self, sel: slice) -> ReadyEpisodes:
         """A run of consecutive episodes (views, no copies)."""
-        look = None if self.look is None else self.look[sel]
-        return ReadyEpisodes(self.episodes.select(sel), look, self.init_state.select(sel))
+        return ReadyEpisodes(self.episodes.select(sel), self.directive[sel], self.look[sel], self.init_state.select(sel))
 
 
-def ready(episodes: EpisodeBatch | DrawnEpisodes) -> ReadyEpisodes:
-    """Episodes made ready for the env."""
+def ready(episodes: EpisodeBatch | DrawnEpisodes, source=None, head: int = 64) -> ReadyEpisodes:
+    """Episodes made ready for the env; drawn ones (from `source`) with their first `head` frames written. A block's
+    heads are written in one call: at ~3 episodes a call (the resets of one step) a third of the frames' and look
+    blocks' cost was the call's own."""
     if isinstance(episodes, DrawnEpisodes):
-        return ReadyEpisodes(episodes, None, state_from_frames(episodes.init))
-    mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # a shared mask broadcasts
-    return ReadyEpisodes(episodes, look_block(episodes.directive, mask), state_from_frames(episodes.init))
+        directive = source.frames(episodes.recipes, 0, min(head, episodes.length))
+        mask = episodes.mask[:, None]  # a drawn episode's mask is one for all its frames
+    else:
+        directive = episodes.directive
+        mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # a shared mask broadcasts
+    return ReadyEpisodes(episodes, directive, look_block(directive, mask), state_from_frames(episodes.init))
 
 
 def draws_lazily(source) -> bool:
@@ -62,20 +74,20 @@ def draws_lazily(source) -> bool:
 
 
 class EpisodeQueue:
-    """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time; `take(n)` hands out the
-    next n."""
+    """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time, drawn ones with their first
+    `head` frames written; `take(n)` hands out the next n."""
 
-    def __init__(self, source, block: int):
-        if block < 1:
-            raise ValueError(f"episode block must be at least 1, got {block}")
-        self.source, self.block = source, block
+    def __init__(self, source, block: int, head: int = 64):
+        if block < 1 or head < 1:
+            raise ValueError(f"episode block and head must be at least 1, got {block} and {head}")
+        self.source, self.block, self.head = source, block, head
         self.block_episodes, self.used = None, 0
         self._state_before = None
 
     def _draw(self) -> None:
         self._state_before = self.source.state_dict() if hasattr(self.source, "state_dict") else None
         drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
-        self.block_episodes, self.used = ready(drawn), 0
+        self.block_episodes, self.used = ready(drawn, self.source, self.head), 0
 
     def take(self, n: int) -> list[ReadyEpisodes]:
         """The next n episodes, in chunks, one per block they come from."""

@@ -100,7 +100,9 @@ class HumanoidVecEnv:
 
     def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
         self.num_envs, self.source, self.config = num_envs, source, config
-        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs))
+        if config.chunk_frames <= config.horizon:  # a step reads H frames past t, and writes one chunk at most
+            raise ValueError(f"chunk_frames ({config.chunk_frames}) must be more than the horizon ({config.horizon})")
+        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.chunk_frames)
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
@@ -122,11 +124,11 @@ class HumanoidVecEnv:
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
         # fixed shapes: the action map and the post-physics work; any shape: the observations of the few envs reset
-        # in a step, and the look blocks of the directive chunks written in a step
+        # in a step. The look blocks of written chunks stay eager: compiled (dynamic shapes) they took 0.41 ms a
+        # call of 3 episodes against 0.18 eager
         self._compiled = {"actions": torch.compile(self.actions.to_joint_quat, dynamic=False),
                           "after_physics": torch.compile(after_physics, dynamic=False),
-                          "observation": torch.compile(observation, dynamic=True),
-                          "look_block": torch.compile(look_block, dynamic=True)} if config.compiled else {}  # fmt: skip
+                          "observation": torch.compile(observation, dynamic=True)} if config.compiled else {}  # fmt: skip
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
             # and inductor's own deprecation notice is not the user's to act on
             warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
@@ -166,43 +168,35 @@ class HumanoidVecEnv:
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
-        self._start_ready(env_ids, ready(episodes))
+        self._start_ready(env_ids, ready(episodes, self.source, self.config.chunk_frames))
 
     def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
-        episodes = chunk.episodes
-        length = episodes.length if chunk.drawn else episodes.directive.shape[1]
+        episodes, length, written = chunk.episodes, chunk.length, chunk.directive.shape[1]
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
-        per_frame = episodes.mask.ndim == 3
-        for k, i in enumerate(env_ids.tolist()):  # row by row: one copy of every value; a shared mask broadcasts
-            if per_frame:
-                self._put_padded(self.mask, i, episodes.mask[k])
-            else:
-                self.mask[i] = episodes.mask[k]
-            if chunk.drawn:
-                self.recipes[i] = episodes.recipes[k]
-            else:
-                self._put_padded(self.directive, i, episodes.directive[k])
-                self._put_padded(self.look, i, chunk.look[k])
-        self.written[env_ids] = 0 if chunk.drawn else self.directive.shape[1]
+        if episodes.mask.ndim == 3:  # per frame (a sampled source's), padded with its last frame
+            self.mask[env_ids, :length] = episodes.mask
+            self.mask[env_ids, length:] = episodes.mask[:, -1:]
+        else:
+            self.mask[env_ids] = episodes.mask[:, None]
+        self.directive[env_ids, :written], self.look[env_ids, :written] = chunk.directive, chunk.look
+        done = written == length
+        if done:  # the rest is the last frame again, and nothing is left to write
+            self.directive[env_ids, written:], self.look[env_ids, written:] = chunk.directive[:, -1:], chunk.look[:, -1:]
+        for k, i in enumerate(env_ids.tolist()):
+            self.recipes[i] = None if done else episodes.recipes[k]
+        self.written[env_ids] = self.directive.shape[1] if done else written
         self.last_frame[env_ids] = length - 1
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
         self.fallen_start[env_ids] = episodes.fallen
         self.pool.reset(env_ids.numpy(), chunk.init_state)
         self.frames[env_ids] = episodes.init.float()
-        if chunk.drawn:
-            self._write_ahead(env_ids)
-
-    @staticmethod
-    def _put_padded(buffer: torch.Tensor, i: int, values: torch.Tensor) -> None:
-        """Row i of a per-frame buffer from a directive's values (L, ...), padded with its last frame."""
-        buffer[i, : values.shape[0]] = values
-        buffer[i, values.shape[0] :] = values[-1]
 
     def _write_ahead(self, env_ids: torch.Tensor) -> None:
-        """Write the next chunk_frames frames of drawn directives (directive and look blocks), and the padding
-        after a directive's last frame; envs at the same point share one call to the source."""
+        """Write the next chunk_frames frames of drawn directives (directive and look blocks; the queue wrote
+        their first), and the padding after a directive's last frame; envs at the same point share one call to
+        the source."""
         groups: dict[int, list[int]] = {}
         for i in env_ids.tolist():
             groups.setdefault(int(self.written[i]), []).append(i)
@@ -211,7 +205,7 @@ class HumanoidVecEnv:
             hi = min(length, lo + self.config.chunk_frames)
             frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
             # a drawn episode's mask is one for all its frames
-            look = self._run("look_block", look_block, frames, self.mask[rows, :1])
+            look = look_block(frames, self.mask[rows, :1])
             self.directive[rows, lo:hi], self.look[rows, lo:hi] = frames, look
             if hi == length:  # the rest is the last frame again, and nothing is left to write
                 self.directive[rows, hi:] = frames[:, -1:]

@@ -43,11 +43,9 @@ class _Buffers(SharedArrays):
 def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> BulletWorld:
     """Run one command on the rows this world owns; returns the world (a new one after a restore)."""
     flags = buffers.arrays["reset_flag"][rows]
-    if command == "reset":  # only the reset rows change: read them alone, and they touch nothing yet
-        reset, which = buffers.state("reset", rows), np.flatnonzero(flags)
-        world.reset_many(which.tolist(), reset, which)
-        world.read_state(buffers.state("state", rows), which)
-        buffers.arrays["contacts"][rows][which] = False
+    if command == "reset":  # the pool has already written the reset rows' state (see PhysicsPool.reset)
+        which = np.flatnonzero(flags)
+        world.reset_many(which.tolist(), buffers.state("reset", rows), which)
         return world
     elif command == "step":
         world.step(buffers.arrays["targets"][rows])
@@ -117,13 +115,17 @@ class PhysicsPool:
             raise RuntimeError(f"physics worker failed: {failed[0]}")
 
     def reset(self, env_ids: np.ndarray, state: SimState) -> None:
-        """Put envs env_ids (K,) in the states (K, ...); the pool's state then holds every env's state."""
+        """Put envs env_ids (K,) in the states (K, ...); the pool's state then holds every env's state, the reset
+        ones as given (PyBullet gives them back within 1e-5, tests/sim/test_world.py: reading them back cost
+        ~0.25 ms a step at N = 64) and touching nothing."""
         flags = self.buffers.arrays["reset_flag"]
         flags[:] = False
         flags[env_ids] = True
         target = self.buffers.state("reset")
         for f in fields(SimState):
             getattr(target, f.name)[env_ids] = getattr(state, f.name)
+            getattr(self.state, f.name)[env_ids] = getattr(state, f.name)
+        self.contacts[env_ids] = False
         self._run("reset")
 
     def step(self, joint_targets: np.ndarray | None) -> None:

@@ -8,6 +8,7 @@ All state goes in and out as numpy arrays (N, ...) so the env can batch the rest
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from operator import itemgetter
 
 import numpy as np
 import pybullet as p
@@ -220,7 +221,8 @@ class BulletWorld:
         flat = np.empty((joint_quat.shape[0], self._position_width))
         flat[:, self._ball_cols] = joint_quat[:, self._ball_bodies]
         flat[:, self._hinge_cols] = hinge_angle(joint_quat[:, self._hinge_bodies])
-        return [[row[a:b] for a, b in self._target_slices] for row in flat.tolist()]
+        return [list(self._cut_targets(row)) for row in flat.tolist()]  # lists: resetJointStatesMultiDof segfaults
+        # on a tuple of joints
 
     def _state_columns(self) -> None:
         """Where each body's joint state sits in the flattened getJointStatesMultiDof positions."""
@@ -239,6 +241,8 @@ class BulletWorld:
         widths = [4 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]
         ends = np.cumsum(widths).tolist()
         self._target_slices = list(zip([0, *ends[:-1]], ends, strict=True))
+        # one row of targets -> its per-joint lists, sliced in C (a comprehension of slices: ~0.1 ms more a step)
+        self._cut_targets = itemgetter(*(slice(a, b) for a, b in self._target_slices))
         dof_ends = np.cumsum([3 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]).tolist()
         self._velocity_slices = list(zip([0, *dof_ends[:-1]], dof_ends, strict=True))
 

@@ -30,7 +30,7 @@ def test_the_queue_draws_the_samplers_blocks_in_order_and_their_frames_are_sampl
     queue = EpisodeQueue(sampler, 4)
     taken = [queue.take(n) for n in (1, 2, 3, 1, 4)]  # 11 episodes: blocks 1-3, a take spanning two blocks
     assert [len(chunks) for chunks in taken] == [1, 1, 2, 1, 2]
-    assert all(chunk.drawn and chunk.look is None for chunks in taken for chunk in chunks)
+    assert all(chunk.drawn for chunks in taken for chunk in chunks)
     blocks = [reference.sample(4) for _ in range(3)]
     frames = torch.cat([sampler.frames(c.episodes.recipes, 0, 60) for chunks in taken for c in chunks])
     assert torch.equal(frames, torch.cat([b.directive for b in blocks])[:11])
@@ -40,6 +40,15 @@ def test_the_queue_draws_the_samplers_blocks_in_order_and_their_frames_are_sampl
     assert all(np.array_equal(getattr(chunk.init_state, f.name), getattr(expected, f.name)) for f in fields(SimState))
     pieces = torch.cat([sampler.frames(chunk.episodes.recipes, lo, min(60, lo + 7)) for lo in range(0, 60, 7)], 1)
     assert torch.equal(pieces, blocks[1].directive[:2])  # any range of a drawn directive, written apart
+
+
+def test_the_queue_writes_the_heads_of_a_drawn_block_and_their_look_blocks(deepmimic_dataset):
+    queue, reference = EpisodeQueue(_sampler(deepmimic_dataset), 4, head=16), _sampler(deepmimic_dataset)
+    (first,), (rest,) = queue.take(1), queue.take(3)
+    block = reference.sample(4)
+    assert first.length == rest.length == 60 and rest.directive.shape[:2] == (3, 16)
+    assert torch.equal(torch.cat((first.directive, rest.directive)), block.directive[:, :16])
+    assert torch.equal(rest.look, look_block(block.directive[1:, :16], block.mask[1:, None]))
 
 
 def test_a_source_that_only_samples_is_queued_with_its_look_blocks(deepmimic_dataset):
