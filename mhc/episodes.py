@@ -102,6 +102,8 @@ class EpisodeSampler:
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self.weights = np.asarray(mplus.index.weight, dtype=np.float64) / np.sum(mplus.index.weight)
+        self._cdf = np.cumsum(self.weights)
+        self._cdf /= self._cdf[-1]
         self._xy_cache: dict[int, tuple] = {}
 
     def reseed(self, seed: int) -> None:
@@ -149,12 +151,17 @@ class EpisodeSampler:
             yaw_frames(block.view(rows, -1), params[0][:, 0], params[1], params[2], inplace=True)
         return directive
 
+    def _entries(self, n: int) -> np.ndarray:
+        """n M+ entries drawn by weight: what rng.choice(len(weights), n, p=weights) draws (the same uniforms
+        searched in the same normalised CDF; tested), without re-checking p at ~9 µs a call, 9 calls an episode."""
+        return self._cdf.searchsorted(self.rng.random(n), side="right")
+
     def _recipe(self) -> list[tuple]:
         """One episode's pieces, in order: (M+ entry, first frame, frames, yaw, pivot x, pivot y, goal x, goal y);
         each piece turns by its yaw about its first frame's root (the pivot) and starts at the goal, where the
         previous piece ended."""
         pieces, filled, end_xy = [], 0, None
-        entries = self.rng.choice(len(self.weights), size=8, p=self.weights)  # rarely more than 3 are needed
+        entries = self._entries(8)  # rarely more than 3 are needed
         lengths = self.rng.integers(self.piece_frames[0], self.piece_frames[1] + 1, size=8)
         turns = self.rng.uniform(0.0, 2.0 * math.pi, size=8)
         k = 0
@@ -197,7 +204,7 @@ class EpisodeSampler:
     def _initial_states(self, n: int, start_xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(n, F) initial states at the directive starts, and which are fallen poses."""
         fallen = torch.from_numpy(self.rng.random(n) < self.p_fallen)
-        entries = self.rng.choice(len(self.weights), size=n, p=self.weights)
+        entries = self._entries(n)
         states = []
         for i in range(n):
             if fallen[i]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -40,6 +41,14 @@ def test_same_seed_same_episodes(mplus):
     assert torch.equal(a.directive, b.directive) and torch.equal(a.mask, b.mask) and torch.equal(a.init, b.init)
     c = EpisodeSampler(mplus, seed=6).sample(4)
     assert not torch.equal(a.directive, c.directive)
+
+
+def test_entries_are_drawn_as_numpys_weighted_choice_draws_them(mplus):
+    sampler = EpisodeSampler(mplus, seed=3)
+    reference = np.random.default_rng(3)
+    for n in (8, 1, 300):
+        assert np.array_equal(sampler._entries(n), reference.choice(len(sampler.weights), n, p=sampler.weights))
+    assert sampler.rng.random() == reference.random()  # and the stream goes on alike
 
 
 def test_fallen_starts_come_from_the_bank(tmp_path, mplus, deepmimic_dataset):

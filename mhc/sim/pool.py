@@ -118,14 +118,18 @@ class PhysicsPool:
         """Put envs env_ids (K,) in the states (K, ...); the pool's state then holds every env's state, the reset
         ones as given (PyBullet gives them back within 1e-5, tests/sim/test_world.py: reading them back cost
         ~0.25 ms a step at N = 64) and touching nothing."""
+        for f in fields(SimState):
+            getattr(self.state, f.name)[env_ids] = getattr(state, f.name)
+        self.contacts[env_ids] = False
+        if self.world is not None:  # in this process: straight from the given states
+            self.world.reset_many(env_ids, state, np.arange(len(env_ids)))
+            return
         flags = self.buffers.arrays["reset_flag"]
         flags[:] = False
         flags[env_ids] = True
         target = self.buffers.state("reset")
         for f in fields(SimState):
             getattr(target, f.name)[env_ids] = getattr(state, f.name)
-            getattr(self.state, f.name)[env_ids] = getattr(state, f.name)
-        self.contacts[env_ids] = False
         self._run("reset")
 
     def step(self, joint_targets: np.ndarray | None) -> None:

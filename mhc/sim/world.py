@@ -167,7 +167,7 @@ class BulletWorld:
         com = _rotate(quat, self.humanoids[0].base_com)  # PyBullet places the base, and gives its velocity, at the COM
         omega = state.root_ang_vel[rows]
         base_pos = (state.root_pos[rows] + self.offsets[indices] + com).tolist()
-        base_vel = (state.root_lin_vel[rows] + np.cross(omega, com)).tolist()
+        base_vel = (state.root_lin_vel[rows] + _cross(omega, com)).tolist()
         targets = self.pd_targets_batch(state.joint_quat[rows])
         velocities = state.dof_vel[rows].tolist()
         for k, index in enumerate(indices.tolist()):
@@ -270,7 +270,7 @@ class BulletWorld:
         out.root_pos[rows] = base[:, 0:3] - com - self.offsets[rows]
         out.root_quat[rows] = quat
         out.root_ang_vel[rows] = ang
-        out.root_lin_vel[rows] = base[:, 7:10] - np.cross(ang, com)  # of the pelvis frame
+        out.root_lin_vel[rows] = base[:, 7:10] - _cross(ang, com)  # of the pelvis frame
         out.dof_vel[rows] = velocities
         joint_quat = out.joint_quat[rows]
         joint_quat[:, self._ball_bodies] = positions[:, self._ball_cols]
@@ -305,11 +305,18 @@ class BulletWorld:
         p.disconnect(self.client)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis, equal to np.cross bit for bit at ~6 µs a call instead of ~16 (the env calls it
+    3 times a step and 3 times a reset)."""
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
 def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate the vector v (3,) by each quaternion (N, 4) xyzw: v + 2w (u × v) + 2 u × (u × v)."""
     u, w = quat[:, :3], quat[:, 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
 
 
 def state_from_frames(frames) -> SimState:
