@@ -125,9 +125,11 @@ class HumanoidVecEnv:
         self.observation_size = self.observation_size_for(config)
         # fixed shapes: the action map and the post-physics work; any shape: the observations of the few envs reset
         # in a step. The look blocks of written chunks stay eager: compiled (dynamic shapes) they took 0.41 ms a
-        # call of 3 episodes against 0.18 eager
+        # call of 3 episodes against 0.18 eager. The post-physics kernel's wrapper is C++ (cpp_wrapper): its Python
+        # one allocated ~400 buffers a call, and it ran 1.63-1.78 ms a step at N = 64 against 1.44-1.49 (the other
+        # two kernels gained nothing from it)
         self._compiled = {"actions": torch.compile(self.actions.to_joint_quat, dynamic=False),
-                          "after_physics": torch.compile(after_physics, dynamic=False),
+                          "after_physics": torch.compile(after_physics, dynamic=False, options={"cpp_wrapper": True}),
                           "observation": torch.compile(observation, dynamic=True)} if config.compiled else {}  # fmt: skip
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
             # and inductor's own deprecation notice is not the user's to act on
