@@ -170,13 +170,13 @@ class EpisodeSampler:
             motion = self.mplus.get(entry)
             count = min(int(lengths[k % 8]), self.length - filled, motion.num_frames)
             start = int(self.rng.integers(0, motion.num_frames - count + 1))
-            xy = self._root_xy(motion)[[start, start + count - 1]]
+            (x0, y0), (x1, y1) = self._root_xy(motion)[[start, start + count - 1]].tolist()  # Python floats: a
+            # few scalar operations run ~3x faster on them than on numpy's
             a = float(turns[k % 8])
-            goal = xy[0] if end_xy is None else end_xy
-            pieces.append((entry, start, count, a, float(xy[0, 0]), float(xy[0, 1]), float(goal[0]), float(goal[1])))
+            gx, gy = (x0, y0) if end_xy is None else end_xy
+            pieces.append((entry, start, count, a, x0, y0, gx, gy))
             c, s = math.cos(a), math.sin(a)
-            d = xy[1] - xy[0]
-            end_xy = np.array((c * d[0] - s * d[1], s * d[0] + c * d[1])) + goal
+            end_xy = (c * (x1 - x0) - s * (y1 - y0) + gx, s * (x1 - x0) + c * (y1 - y0) + gy)
             filled += count
             k += 1
         return pieces

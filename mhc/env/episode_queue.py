@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mhc.env.observations import look_block
+from mhc.env.observations import look_block, observation_of
 from mhc.episodes import DrawnEpisodes, EpisodeBatch
 from mhc.sim.world import SimState, state_from_frames
 
@@ -30,12 +30,13 @@ from mhc.sim.world import SimState, state_from_frames
 class ReadyEpisodes:
     """Episodes with what the env derives from them once: their first directive frames (K, W, F) and those
     frames' look blocks (K, W, LOOK_WIDTH): all L of a sampled episode, the first `head` of a drawn one (whose other
-    frames the env writes as it goes); and the initial states as simulator states."""
+    frames the env writes as it goes); the initial states as simulator states; and the first observations (K, O)."""
 
     episodes: EpisodeBatch | DrawnEpisodes
     directive: torch.Tensor
     look: torch.Tensor
     init_state: SimState
+    obs: torch.Tensor
 
     def __len__(self) -> int:
         return self.episodes.init.shape[0]
@@ -52,20 +53,26 @@ class ReadyEpisodes:
 
     def rows(self, sel: slice) -> ReadyEpisodes:
         """A run of consecutive episodes (views, no copies)."""
-        return ReadyEpisodes(self.episodes.select(sel), self.directive[sel], self.look[sel], self.init_state.select(sel))
+        return ReadyEpisodes(self.episodes.select(sel), self.directive[sel], self.look[sel], self.init_state.select(sel),
+                             self.obs[sel])  # fmt: skip
 
 
-def ready(episodes: EpisodeBatch | DrawnEpisodes, source=None, head: int = 64) -> ReadyEpisodes:
-    """Episodes made ready for the env; drawn ones (from `source`) with their first `head` frames written. A block's
-    heads are written in one call: at ~3 episodes a call (the resets of one step) a third of the frames' and look
-    blocks' cost was the call's own."""
+def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source=None, head: int = 64) -> ReadyEpisodes:
+    """Episodes made ready for an env of lookahead `horizon`; drawn ones (from `source`) with their first `head`
+    (> horizon) frames written. A block's heads and first observations are made in one call: at ~3 episodes a call
+    (the resets of one step) a third of the frames' and look blocks' cost, and most of the observations', was the
+    call's own."""
     if isinstance(episodes, DrawnEpisodes):
         directive = source.frames(episodes.recipes, 0, min(head, episodes.length))
         mask = episodes.mask[:, None]  # a drawn episode's mask is one for all its frames
     else:
         directive = episodes.directive
         mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # a shared mask broadcasts
-    return ReadyEpisodes(episodes, directive, look_block(directive, mask), state_from_frames(episodes.init))
+    look = look_block(directive, mask)
+    # at t = 0 the lookahead is frames 1..H, the last frame repeated past a directive's end (as the env pads it)
+    window = look.index_select(1, torch.arange(1, horizon + 1).clamp(max=look.shape[1] - 1))
+    obs = observation_of(episodes.init, window)
+    return ReadyEpisodes(episodes, directive, look, state_from_frames(episodes.init), obs)
 
 
 def draws_lazily(source) -> bool:
@@ -74,20 +81,21 @@ def draws_lazily(source) -> bool:
 
 
 class EpisodeQueue:
-    """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time, drawn ones with their first
-    `head` frames written; `take(n)` hands out the next n."""
+    """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time and made ready for an env of
+    lookahead `horizon`, drawn ones with their first `head` frames written; `take(n)` hands out the next n."""
 
-    def __init__(self, source, block: int, head: int = 64):
-        if block < 1 or head < 1:
-            raise ValueError(f"episode block and head must be at least 1, got {block} and {head}")
-        self.source, self.block, self.head = source, block, head
+    def __init__(self, source, block: int, head: int = 64, horizon: int = 10):
+        if block < 1 or head <= horizon:
+            raise ValueError(f"episode block must be at least 1 and head more than horizon {horizon}, got {block} "
+                             f"and {head}")  # fmt: skip
+        self.source, self.block, self.head, self.horizon = source, block, head, horizon
         self.block_episodes, self.used = None, 0
         self._state_before = None
 
     def _draw(self) -> None:
         self._state_before = self.source.state_dict() if hasattr(self.source, "state_dict") else None
         drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
-        self.block_episodes, self.used = ready(drawn, self.source, self.head), 0
+        self.block_episodes, self.used = ready(drawn, self.horizon, self.source, self.head), 0
 
     def take(self, n: int) -> list[ReadyEpisodes]:
         """The next n episodes, in chunks, one per block they come from."""

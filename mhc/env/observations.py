@@ -190,6 +190,12 @@ def turn_look(current: torch.Tensor, blocks: torch.Tensor) -> torch.Tensor:
     return torch.cat((values, blocks[..., LOOK_BITS]), dim=-1).reshape(n, -1)
 
 
+def observation_of(frames: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
+    """Observations (K, POSE_SIZE + lookahead) of simulated frames (K, F) and the look blocks (K, H, LOOK_WIDTH)
+    of the directive frames after them: the pose, then the lookahead."""
+    return torch.cat((pose_features(frames), turn_look(frames, window)), dim=-1)
+
+
 def lookahead_features(current: torch.Tensor, window: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Lookahead observation (N, H · (LOOK_SIZE + MASK_BITS)) of directive frames window (N, H, F) with masks
     (N, H, F), relative to the current simulated frames (N, F). Masked values are never read."""

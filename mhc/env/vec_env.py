@@ -18,7 +18,7 @@ import torch
 
 from mhc.env.actions import ActionMap, TorqueEstimate
 from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, ready
-from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, pose_features, turn_look
+from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.episodes import EpisodeBatch
 from mhc.layout import LAYOUT
@@ -67,7 +67,7 @@ def observation(frames, look, rows, t, horizon: int) -> torch.Tensor:
     length, width = look.shape[1:]
     flat = (rows[:, None] * length + t[:, None] + torch.arange(1, horizon + 1)).view(-1)
     window = look.view(-1, width).index_select(0, flat).view(-1, horizon, width)  # one gather of whole rows
-    return torch.cat((pose_features(frames), turn_look(frames, window)), dim=-1)
+    return observation_of(frames, window)
 
 
 def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev_action, target_quat,
@@ -102,7 +102,7 @@ class HumanoidVecEnv:
         self.num_envs, self.source, self.config = num_envs, source, config
         if config.chunk_frames <= config.horizon:  # a step reads H frames past t, and writes one chunk at most
             raise ValueError(f"chunk_frames ({config.chunk_frames}) must be more than the horizon ({config.horizon})")
-        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.chunk_frames)
+        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.chunk_frames, config.horizon)
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
@@ -123,14 +123,13 @@ class HumanoidVecEnv:
         self.fallen_start = torch.zeros(n, dtype=torch.bool)
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
-        # fixed shapes: the action map and the post-physics work; any shape: the observations of the few envs reset
-        # in a step. The look blocks of written chunks stay eager: compiled (dynamic shapes) they took 0.41 ms a
-        # call of 3 episodes against 0.18 eager. The post-physics kernel's wrapper is C++ (cpp_wrapper): its Python
-        # one allocated ~400 buffers a call, and it ran 1.63-1.78 ms a step at N = 64 against 1.44-1.49 (the other
-        # two kernels gained nothing from it)
+        # fixed shapes: the action map and the post-physics work. The look blocks of written chunks stay eager:
+        # compiled (dynamic shapes) they took 0.41 ms a call of 3 episodes against 0.18 eager. The post-physics
+        # kernel's wrapper is C++ (cpp_wrapper): its Python one allocated ~400 buffers a call, and it ran 1.63-1.78
+        # ms a step at N = 64 against 1.44-1.49 (the action map gained nothing from it)
         self._compiled = {"actions": torch.compile(self.actions.to_joint_quat, dynamic=False),
                           "after_physics": torch.compile(after_physics, dynamic=False, options={"cpp_wrapper": True}),
-                          "observation": torch.compile(observation, dynamic=True)} if config.compiled else {}  # fmt: skip
+                          } if config.compiled else {}  # fmt: skip
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
             # and inductor's own deprecation notice is not the user's to act on
             warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
@@ -158,19 +157,20 @@ class HumanoidVecEnv:
         """Start a new episode in every env, with episodes drawn afresh from the source; returns the
         observations (N, O)."""
         self.queue.flush()
-        self._start_next(torch.arange(self.num_envs))
-        return self.observe()
+        return self._start_next(torch.arange(self.num_envs))
 
-    def _start_next(self, env_ids: torch.Tensor) -> None:
-        """Start the queue's next episodes in envs env_ids."""
-        start = 0
+    def _start_next(self, env_ids: torch.Tensor) -> torch.Tensor:
+        """Start the queue's next episodes in envs env_ids; returns their first observations (K, O)."""
+        start, first = 0, []
         for chunk in self.queue.take(len(env_ids)):
             self._start_ready(env_ids[start : start + len(chunk)], chunk)
             start += len(chunk)
+            first.append(chunk.obs)
+        return torch.cat(first)
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
-        self._start_ready(env_ids, ready(episodes, self.source, self.config.chunk_frames))
+        self._start_ready(env_ids, ready(episodes, self.config.horizon, self.source, self.config.chunk_frames))
 
     def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
         episodes, length, written = chunk.episodes, chunk.length, chunk.directive.shape[1]
@@ -248,16 +248,15 @@ class HumanoidVecEnv:
         if done.any():
             ids = torch.nonzero(done).squeeze(1)
             self.blowups += int(invalid.sum())
-            self._start_next(ids)
             obs = final_obs.clone()
-            obs[ids] = self.observe(ids)
+            obs[ids] = self._start_next(ids)
         info["blowups"] = self.blowups
         return obs, reward, done, info
 
     def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
         ids = torch.arange(self.num_envs) if env_ids is None else env_ids
-        return self._run("observation", observation, self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
+        return observation(self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
 
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 

@@ -156,6 +156,19 @@ def test_the_env_lookahead_equals_the_whole_frame_yaw_under_shared_and_per_frame
                 obs = env.step(torch.zeros(2, 28))[0]
 
 
+def test_the_first_observation_of_a_directive_shorter_than_the_horizon_repeats_its_last_frame(deepmimic_dataset):
+    """The queue makes each episode's first observation; past the directive's end its lookahead holds the last
+    frame, as the env's padded buffers do for every later step."""
+    walk = deepmimic_dataset.get("humanoid3d_walk")
+    with HumanoidVecEnv(1, FixedEpisodes(_episodes(walk, length=3, mask="keypoints")),
+                        EnvConfig(episode_length=24, horizon=5)) as env:  # fmt: skip
+        obs = env.reset()
+        padded = torch.cat((walk.frames[1:3], walk.frames[2:3].expand(3, -1)))[None]
+        mask = preset_mask("keypoints").expand(1, 5, -1)
+        assert (obs[:, POSE_SIZE:] - _reference_lookahead(walk.frames[:1], padded, mask)).abs().max() < 1e-6
+        assert torch.equal(obs, env.observe())
+
+
 def test_drawn_directives_are_written_a_chunk_ahead_and_equal_the_samplers_own(deepmimic_dataset):
     """The env writes a drawn episode's directive chunk_frames at a time, always past the H frames a step reads;
     what it has written is the sampler's sample of the same draws, and the end is padded with the last frame."""
