@@ -8,8 +8,10 @@ both ways of splitting it: "physics" (HumanoidVecEnv: the workers run PyBullet, 
 deepmimic: pybullet's own DeepMimic env (pybullet_envs.deep_mimic, walk clip, stable PD, uniform random actions
 in its bounds), stepped as its gym wrapper steps it (reward, action, physics substeps to 1/30 s, state, reset on
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
-Prints one row per (P workers, N envs per worker), the ratio env / bare and env / DeepMimic at 60 Hz, and the bare
-loop with one PyBullet client per humanoid instead of all of a worker's humanoids in one client.
+Prints one row per (P workers, N envs per worker): the env, the bare loop and DeepMimic's env at 60 Hz run in
+turn in 0.5 s slices, so the three share the machine's moments (its speed drifts by 10 % and more within a run),
+and the ratios env / bare and env / DeepMimic are medians over the slices. Then the bare loop with one PyBullet
+client per humanoid instead of all of a worker's humanoids in one client, interleaved the same way.
 usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled] [--sizes 1 4 16 64]
        [--workers 1 2]
 example: python benchmarks/bench_env.py --compiled --sizes 64 --workers 1   (one row, ~1 min)
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import time
 
@@ -34,89 +37,125 @@ from mhc.quiet import silenced_output
 from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
 
 
-def bare_loop(n: int, seconds: float, physics: PhysicsConfig, clients: int = 1) -> float:
+class BareLoop:
     """The bare loop of n humanoids, all in one client (clients=1) or one humanoid per client (clients=n)."""
-    worlds = [BulletWorld(n // clients, physics) for _ in range(clients)]
-    state = empty_state(n // clients)
-    state.root_pos[:, 2] = 0.9
-    for world in worlds:
-        for i in range(len(world.humanoids)):
-            world.reset(i, state, i)
-    targets = [[world.pd_targets(q) for q in state.joint_quat] for world in worlds]
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        for world, world_targets in zip(worlds, targets, strict=True):
-            world.step_pd_targets(world_targets)
-            for h in world.humanoids:
-                p.getBasePositionAndOrientation(h.id, physicsClientId=world.client)
-                p.getBaseVelocity(h.id, physicsClientId=world.client)
-                p.getJointStatesMultiDof(h.id, world.joints, physicsClientId=world.client)
-                p.getContactPoints(h.id, world.plane, physicsClientId=world.client)
-        steps += 1
-    rate = steps * n / (time.perf_counter() - start)
-    for world in worlds:
-        world.close()
-    return rate
 
+    def __init__(self, n: int, physics: PhysicsConfig, clients: int = 1):
+        self.n = n
+        self.worlds = [BulletWorld(n // clients, physics) for _ in range(clients)]
+        state = empty_state(n // clients)
+        state.root_pos[:, 2] = 0.9
+        for world in self.worlds:
+            for i in range(len(world.humanoids)):
+                world.reset(i, state, i)
+        self.targets = [[world.pd_targets(q) for q in state.joint_quat] for world in self.worlds]
 
-def deepmimic_loop(time_step: float, seconds: float) -> float:
-    """Control steps/s of pybullet's DeepMimic env at a physics step, one env in this process."""
-    import importlib.util
-    import types
-
-    import numpy as np
-    import pybullet_data
-
-    if "pybullet_envs" not in sys.modules:  # its __init__ registers gym envs and needs the old `gym`; skip it
-        package = types.ModuleType("pybullet_envs")
-        package.__path__ = list(importlib.util.find_spec("pybullet_envs").submodule_search_locations)
-        sys.modules["pybullet_envs"] = package
-    from pybullet_envs.deep_mimic.env.pybullet_deep_mimic_env import InitializationStrategy, PyBulletDeepMimicEnv
-    from pybullet_utils.arg_parser import ArgParser
-
-    with silenced_output():  # it prints its settings, and its URDF importer warns on the C side
-        args = ArgParser()
-        args.load_file(f"{pybullet_data.getDataPath()}/args/run_humanoid3d_walk_args.txt")
-        env = PyBulletDeepMimicEnv(args, False, time_step=time_step, init_strategy=InitializationStrategy.RANDOM)
-    low, high = np.array(env.build_action_bound_min(-1)), np.array(env.build_action_bound_max(-1))
-    rng = np.random.default_rng(0)
-    substeps = int(round(1.0 / 30.0 / time_step))
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        env.calc_reward(-1)
-        env.set_action(-1, rng.uniform(low, high))
-        for _ in range(substeps):
-            env.update(time_step)
-        env.record_state(-1)
-        if env.is_episode_end():
-            env.reset()
-        steps += 1
-    rate = steps / (time.perf_counter() - start)
-    env._pybullet_client.disconnect()
-    return rate
-
-
-def env_loop(samplers: list, n: int, workers: int, seconds: float, config: EnvConfig, mode: str) -> tuple[float, float]:
-    """Control steps/s of n * workers envs and the share of env steps that ended an episode. mode "in-process"
-    (workers=1), "physics" (HumanoidVecEnv: PyBullet in the workers, env logic here) or "sharded" (whole envs in
-    the workers, each with its own sampler)."""
-    if mode == "sharded":
-        env = ShardedVecEnv(n * workers, samplers[:workers], config)
-    else:
-        env = HumanoidVecEnv(n * workers, samplers[0], config, workers=workers)
-    with env:
-        env.reset()
-        generator = torch.Generator().manual_seed(0)
-        for _ in range(20):  # compiles the kernels (when asked to) outside the timed steps, the dynamic-shape ones
-            # at one and at several resets a step
-            env.step(torch.rand(env.num_envs, 28, generator=generator) * 2 - 1)
-        steps, dones, start = 0, 0, time.perf_counter()
+    def run(self, seconds: float) -> tuple[int, float]:
+        """Control steps (of all humanoids) and seconds taken, stepping for about `seconds`."""
+        steps, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
-            _, _, done, _ = env.step(torch.rand(env.num_envs, 28, generator=generator) * 2 - 1)
+            for world, world_targets in zip(self.worlds, self.targets, strict=True):
+                world.step_pd_targets(world_targets)
+                for h in world.humanoids:
+                    p.getBasePositionAndOrientation(h.id, physicsClientId=world.client)
+                    p.getBaseVelocity(h.id, physicsClientId=world.client)
+                    p.getJointStatesMultiDof(h.id, world.joints, physicsClientId=world.client)
+                    p.getContactPoints(h.id, world.plane, physicsClientId=world.client)
             steps += 1
-            dones += int(done.sum())
-        elapsed = time.perf_counter() - start
-    return steps * n * workers / elapsed, dones / max(1, steps * n * workers)
+        return steps * self.n, time.perf_counter() - start
+
+    def close(self) -> None:
+        for world in self.worlds:
+            world.close()
+
+
+class DeepMimicLoop:
+    """pybullet's DeepMimic env at a physics step, one env in this process."""
+
+    def __init__(self, time_step: float):
+        import importlib.util
+        import types
+
+        import numpy as np
+        import pybullet_data
+
+        if "pybullet_envs" not in sys.modules:  # its __init__ registers gym envs and needs the old `gym`; skip it
+            package = types.ModuleType("pybullet_envs")
+            package.__path__ = list(importlib.util.find_spec("pybullet_envs").submodule_search_locations)
+            sys.modules["pybullet_envs"] = package
+        from pybullet_envs.deep_mimic.env.pybullet_deep_mimic_env import InitializationStrategy, PyBulletDeepMimicEnv
+        from pybullet_utils.arg_parser import ArgParser
+
+        with silenced_output():  # it prints its settings, and its URDF importer warns on the C side
+            args = ArgParser()
+            args.load_file(f"{pybullet_data.getDataPath()}/args/run_humanoid3d_walk_args.txt")
+            self.env = PyBulletDeepMimicEnv(args, False, time_step=time_step,
+                                            init_strategy=InitializationStrategy.RANDOM)  # fmt: skip
+        self.low = np.array(self.env.build_action_bound_min(-1))
+        self.high = np.array(self.env.build_action_bound_max(-1))
+        self.rng = np.random.default_rng(0)
+        self.time_step, self.substeps = time_step, round(1.0 / 30.0 / time_step)
+
+    def run(self, seconds: float) -> tuple[int, float]:
+        """Control steps and seconds taken, stepping as its gym wrapper steps it, for about `seconds`."""
+        env, steps, start = self.env, 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            env.calc_reward(-1)
+            env.set_action(-1, self.rng.uniform(self.low, self.high))
+            for _ in range(self.substeps):
+                env.update(self.time_step)
+            env.record_state(-1)
+            if env.is_episode_end():
+                env.reset()
+            steps += 1
+        return steps, time.perf_counter() - start
+
+    def close(self) -> None:
+        self.env._pybullet_client.disconnect()
+
+
+class EnvLoop:
+    """n * workers envs stepped with uniform random actions. mode "in-process" (workers=1), "physics"
+    (HumanoidVecEnv: PyBullet in the workers, env logic here) or "sharded" (whole envs in the workers, each with
+    its own sampler)."""
+
+    def __init__(self, samplers: list, n: int, workers: int, config: EnvConfig, mode: str):
+        if mode == "sharded":
+            self.env = ShardedVecEnv(n * workers, samplers[:workers], config)
+        else:
+            self.env = HumanoidVecEnv(n * workers, samplers[0], config, workers=workers)
+        self.env.reset()
+        self.generator = torch.Generator().manual_seed(0)
+        self.steps, self.dones = 0, 0
+        for _ in range(20):  # compiles the kernels (when asked to) outside the timed steps
+            self._step()
+
+    def _step(self) -> int:
+        _, _, done, _ = self.env.step(torch.rand(self.env.num_envs, 28, generator=self.generator) * 2 - 1)
+        return int(done.sum())
+
+    def run(self, seconds: float) -> tuple[int, float]:
+        """Env steps (of all envs) and seconds taken, stepping for about `seconds`."""
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            self.dones += self._step()
+            steps += 1
+        self.steps += steps * self.env.num_envs
+        return steps * self.env.num_envs, time.perf_counter() - start
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def interleaved(loops: dict, seconds: float, slice_seconds: float = 0.5) -> dict[str, list[float]]:
+    """Rates (steps/s) of each loop in alternating slices of ~slice_seconds, ~seconds of each in all: this
+    machine's speed drifts by 10 % and more between runs, so loops compared in one row share its moments."""
+    rates = {name: [] for name in loops}
+    for _ in range(max(1, round(seconds / slice_seconds))):
+        for name, loop in loops.items():
+            steps, elapsed = loop.run(slice_seconds)
+            rates[name].append(steps / elapsed)
+    return rates
 
 
 def main() -> None:
@@ -135,28 +174,43 @@ def main() -> None:
     for entry in range(len(mplus)):  # M+ entries are built on first use: build them all before any timing
         mplus.get(entry)
     samplers = [EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
-    deepmimic = {hz: deepmimic_loop(1.0 / hz, args.seconds) for hz in (60, 240)}
-    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}, "
-          f"post-physics {'compiled' if args.compiled else 'eager'}")
-    print(f"pybullet's DeepMimic env, control steps/s per core: {deepmimic[60]:.0f} at 60 Hz, "
-          f"{deepmimic[240]:.0f} at 240 Hz")  # fmt: skip
-    print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} "
-          f"{'env/DeepMimic':>14} {'resets/step':>12}")  # fmt: skip
     physics = PhysicsConfig(actuator=args.actuator)
-    bare = {n: bare_loop(n, args.seconds, physics) for n in args.sizes}
-    own = {n: bare_loop(n, args.seconds, physics, clients=n) for n in args.sizes if n > 1}
     config = EnvConfig(compiled=args.compiled, physics=physics)
+    deepmimic, bare = DeepMimicLoop(1.0 / 60.0), {n: BareLoop(n, physics) for n in args.sizes}
+    deepmimic_240 = DeepMimicLoop(1.0 / 240.0)
+    steps, elapsed = deepmimic_240.run(args.seconds)
+    deepmimic_240.close()
+    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}, "
+          f"post-physics {'compiled' if args.compiled else 'eager'}; each row interleaves the env, the bare loop and "
+          f"DeepMimic's env at 60 Hz in 0.5 s slices ({args.seconds:g} s of each), ratios are medians over the slices")
+    print(f"pybullet's DeepMimic env at its default 240 Hz: {steps / elapsed:.0f} control steps/s")
+    print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} "
+          f"{'DeepMimic /s':>13} {'env/DeepMimic':>14} {'resets/step':>12}")  # fmt: skip
+    median = statistics.median
     for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
         if workers not in args.workers:
             continue
         for n in args.sizes:
             for mode in modes:
-                rate, resets = env_loop(samplers, n, workers, args.seconds, config, mode)
-                per_core = rate / workers
-                print(f"{workers:>2} {n:>8} {mode:>10} {bare[n]:>13.0f} {per_core:>12.0f} {per_core / bare[n]:>9.2f} "
-                      f"{per_core / deepmimic[60]:>14.2f} {resets:>12.3f}")  # fmt: skip
+                env = EnvLoop(samplers, n, workers, config, mode)
+                rates = interleaved({"env": env, "bare": bare[n], "deepmimic": deepmimic}, args.seconds)
+                env.close()
+                per_core = [rate / workers for rate in rates["env"]]
+                to_bare = median(e / b for e, b in zip(per_core, rates["bare"], strict=True))
+                to_deepmimic = median(e / d for e, d in zip(per_core, rates["deepmimic"], strict=True))
+                print(f"{workers:>2} {n:>8} {mode:>10} {median(rates['bare']):>13.0f} {median(per_core):>12.0f} "
+                      f"{to_bare:>9.2f} {median(rates['deepmimic']):>13.0f} {to_deepmimic:>14.2f} "
+                      f"{env.dones / max(1, env.steps):>12.3f}")  # fmt: skip
+    own = {}
+    for n in (n for n in args.sizes if n > 1):
+        loop = BareLoop(n, physics, clients=n)
+        rates = interleaved({"own": loop, "bare": bare[n]}, args.seconds)
+        loop.close()
+        own[n] = (median(rates["own"]), median(o / b for o, b in zip(rates["own"], rates["bare"], strict=True)))
     print("bare loop, one client per humanoid instead of one per worker, steps/s: "
-          + ", ".join(f"N={n} {own[n]:.0f} ({own[n] / bare[n]:.2f}x)" for n in own))  # fmt: skip
+          + ", ".join(f"N={n} {rate:.0f} ({ratio:.2f}x)" for n, (rate, ratio) in own.items()))  # fmt: skip
+    for loop in (deepmimic, *bare.values()):
+        loop.close()
 
 
 if __name__ == "__main__":

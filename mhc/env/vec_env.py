@@ -32,8 +32,10 @@ class EnvConfig:
     """horizon: lookahead frames H; episode_length: directive frames L per episode; early_termination: end
     episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
     catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions); episode_block: episodes drawn from
-    the source at a time (at most num_envs; see mhc.env.episode_queue); chunk_frames: frames of a drawn
-    episode's directive written at a time, as the episode reaches them; compiled: run the post-physics work
+    the source at a time (at most num_envs; see mhc.env.episode_queue); head_frames: frames of a drawn episode's
+    directive the queue writes with its block (more than the horizon), chunk_frames: frames written at a time
+    after that, as the episode reaches them (at N = 64 under random actions, heads of 32 ran 2-3 % faster than 64,
+    24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames); compiled: run the post-physics work
     (after_physics) as one torch.compile'd kernel, for long runs: it compiles in ~7 s from inductor's disk cache
     (~50 s the first time) and then saves ~3.7 ms a step at N = 64 (5.9 ms eager)."""
 
@@ -43,6 +45,7 @@ class EnvConfig:
     no_termination_fraction: float = 0.0
     action_centre: str = "zero"
     episode_block: int = 32
+    head_frames: int = 32
     chunk_frames: int = 64
     compiled: bool = False
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
@@ -100,9 +103,11 @@ class HumanoidVecEnv:
 
     def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
         self.num_envs, self.source, self.config = num_envs, source, config
-        if config.chunk_frames <= config.horizon:  # a step reads H frames past t, and writes one chunk at most
-            raise ValueError(f"chunk_frames ({config.chunk_frames}) must be more than the horizon ({config.horizon})")
-        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.chunk_frames, config.horizon)
+        if min(config.head_frames, config.chunk_frames) <= config.horizon:  # a step reads H frames past t, and
+            # writes one chunk at most
+            raise ValueError(f"head_frames ({config.head_frames}) and chunk_frames ({config.chunk_frames}) must be "
+                             f"more than the horizon ({config.horizon})")  # fmt: skip
+        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.head_frames, config.horizon)
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
@@ -170,7 +175,7 @@ class HumanoidVecEnv:
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
-        self._start_ready(env_ids, ready(episodes, self.config.horizon, self.source, self.config.chunk_frames))
+        self._start_ready(env_ids, ready(episodes, self.config.horizon, self.source, self.config.head_frames))
 
     def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
         episodes, length, written = chunk.episodes, chunk.length, chunk.directive.shape[1]

@@ -170,15 +170,17 @@ def test_the_first_observation_of_a_directive_shorter_than_the_horizon_repeats_i
 
 
 def test_drawn_directives_are_written_a_chunk_ahead_and_equal_the_samplers_own(deepmimic_dataset):
-    """The env writes a drawn episode's directive chunk_frames at a time, always past the H frames a step reads;
-    what it has written is the sampler's sample of the same draws, and the end is padded with the last frame."""
+    """The queue writes a drawn episode's first head_frames, the env the rest chunk_frames at a time, always past
+    the H frames a step reads; what it has written is the sampler's sample of the same draws, and the end is padded
+    with the last frame."""
     mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
     sampler, reference = (EpisodeSampler(mplus, 60, (20, 40), p_fallen=0.0, seed=7) for _ in range(2))
-    config = EnvConfig(episode_length=60, horizon=5, early_termination=False, episode_block=2, chunk_frames=16)
+    config = EnvConfig(episode_length=60, horizon=5, early_termination=False, episode_block=2, head_frames=12,
+                       chunk_frames=16)  # fmt: skip
     expected = reference.sample(2).directive
     with HumanoidVecEnv(2, sampler, config) as env:
         env.reset()
-        assert env.written.tolist() == [16, 16]
+        assert env.written.tolist() == [12, 12]
         for _ in range(58):
             env.step(torch.zeros(2, 28))
             written = int(env.written[0])
