@@ -51,6 +51,12 @@ class EnvConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
 
+# Top-ups (the next chunk of a drawn directive) also take the envs that would need theirs within this many steps:
+# a call's cost is mostly its own (~0.6 ms for 1-2 envs). At N = 64 under random actions: 0.55 calls a step for
+# 0.78 envs with none ahead, 0.09 for 2.0 with 32 (envs that fall before they need it waste theirs); in interleaved
+# runs 16 ahead ran 1.6-2.0 % faster than none, 32 1.7 % faster than 16, 48 1.0 % faster than 32 (noise)
+TOP_UP_AHEAD = 32
+
 STEP_FLOATS = ("tracking", "r_height", "r_orientation", "r_velocity", "r_joints", "energy", "torque_l1")
 STEP_FLAGS = ("fall", "timeout", "invalid", "fallen_start")
 
@@ -235,9 +241,10 @@ class HumanoidVecEnv:
         target_quat = self._run("actions", self.actions.to_joint_quat, action)
         self.pool.step(target_quat.double().numpy())
         self.t += 1
-        behind = torch.nonzero(self.t + self.config.horizon >= self.written).squeeze(1)  # frames t..t+H are read
-        if len(behind):
-            self._write_ahead(behind)
+        if (self.t + self.config.horizon >= self.written).any():  # frames t..t+H are read: write those behind,
+            # and with them those that would be within TOP_UP_AHEAD steps
+            soon = (self.t + self.config.horizon + TOP_UP_AHEAD >= self.written) & (self.written < self.look.shape[1])
+            self._write_ahead(torch.nonzero(soon).squeeze(1))
         contacts = torch.from_numpy(self.pool.contacts.copy())
         out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
                         self.mask, self.look, self.t, action, self.prev_action, target_quat, self.terminate_on_fall,
