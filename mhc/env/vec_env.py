@@ -37,7 +37,7 @@ class EnvConfig:
     after that, as the episode reaches them (at N = 64 under random actions, heads of 32 ran 2-3 % faster than 64,
     24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames); compiled: run the post-physics work
     (after_physics) as one torch.compile'd kernel, for long runs: it compiles in ~7 s from inductor's disk cache
-    (~50 s the first time) and then saves ~3.7 ms a step at N = 64 (5.9 ms eager)."""
+    (~50 s the first time) and then saves ~3-4 ms a step at N = 64 (1.4-1.7 ms against 4.5-5.6 eager)."""
 
     horizon: int = 10
     episode_length: int = 300
