@@ -1,7 +1,8 @@
 """Env throughput vs the bare PyBullet loop, random actions, control steps/s per core.
 
-bare loop: N humanoids in one client; per control step stable PD + stepSimulation per substep and the raw state
-read (base pose and velocity, joint states, contacts), no env logic. env: the env's step with uniform
+bare loop: N humanoids in one client, PD held at the zero pose; per control step stable PD + stepSimulation per
+substep and the raw state read (base pose and velocity, joint states, contacts), no env logic; timed once its
+humanoids have fallen and settled (2 s: while they fall it runs 5-10 % faster). env: the env's step with uniform
 random actions (observations, rewards, termination, auto-resets from the M+ sampler included); with P = 2 workers
 both ways of splitting it: "physics" (HumanoidVecEnv: the workers run PyBullet, the env logic runs here) and
 "sharded" (ShardedVecEnv: each worker runs a whole env of N with its own sampler).
@@ -36,6 +37,8 @@ from mhc.prepare import expand_inputs, prepare, resolve_manifest
 from mhc.quiet import silenced_output
 from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
 
+SETTLE_SECONDS = 2.0
+
 
 class BareLoop:
     """The bare loop of n humanoids, all in one client (clients=1) or one humanoid per client (clients=n)."""
@@ -49,6 +52,9 @@ class BareLoop:
             for i in range(len(world.humanoids)):
                 world.reset(i, state, i)
         self.targets = [[world.pd_targets(q) for q in state.joint_quat] for world in self.worlds]
+        # the humanoids fall and settle first: while they fall (~1 s) the loop runs 5-10 % faster than once they
+        # lie, and rows interleave with whatever state the loop has reached, so every timed slice sees it settled
+        self.run(SETTLE_SECONDS)
 
     def run(self, seconds: float) -> tuple[int, float]:
         """Control steps (of all humanoids) and seconds taken, stepping for about `seconds`."""
