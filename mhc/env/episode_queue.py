@@ -3,7 +3,8 @@
 An env resets a few envs a step (~3 of 64 under random actions), and drawing episodes one or two at a time costs
 most of a draw's fixed overhead per episode: the M+ sampler takes ~1.3 ms an episode at 1, ~0.3 at 32 (see
 docs/architecture.md). What the env derives from each episode (the lookahead's look blocks, the initial state as a
-simulator state) is likewise cheaper per episode in a block, and handing out consecutive rows copies nothing.
+simulator state, the first observation) is likewise cheaper per episode in a block, and handing out consecutive
+rows copies nothing.
 
 A source that can draw episodes without writing their directives (`draw(k)`, then `frames(recipes, lo, hi)`, as
 the M+ sampler can) is drawn that way: the queue writes the first `head` frames of a whole block's directives in
@@ -57,7 +58,7 @@ class ReadyEpisodes:
                              self.obs[sel])  # fmt: skip
 
 
-def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source=None, head: int = 64) -> ReadyEpisodes:
+def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source=None, head: int = 32) -> ReadyEpisodes:
     """Episodes made ready for an env of lookahead `horizon`; drawn ones (from `source`) with their first `head`
     (> horizon) frames written. A block's heads and first observations are made in one call: at ~3 episodes a call
     (the resets of one step) a third of the frames' and look blocks' cost, and most of the observations', was the
@@ -84,7 +85,7 @@ class EpisodeQueue:
     """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time and made ready for an env of
     lookahead `horizon`, drawn ones with their first `head` frames written; `take(n)` hands out the next n."""
 
-    def __init__(self, source, block: int, head: int = 64, horizon: int = 10):
+    def __init__(self, source, block: int, head: int = 32, horizon: int = 10):
         if block < 1 or head <= horizon:
             raise ValueError(f"episode block must be at least 1 and head more than horizon {horizon}, got {block} "
                              f"and {head}")  # fmt: skip

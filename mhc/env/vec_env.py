@@ -139,7 +139,7 @@ class HumanoidVecEnv:
         # kernel's wrapper is C++ (cpp_wrapper): its Python one allocated ~400 buffers a call, and it ran 1.63-1.78
         # ms a step at N = 64 against 1.44-1.49 (the action map gained nothing from it)
         self._compiled = {"actions": torch.compile(self.actions.to_joint_quat, dynamic=False),
-                          "after_physics": torch.compile(after_physics, dynamic=False, options={"cpp_wrapper": True}),
+                          "after_physics": torch.compile(after_physics, dynamic=False, options={"cpp_wrapper": True})
                           } if config.compiled else {}  # fmt: skip
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
             # and inductor's own deprecation notice is not the user's to act on
