@@ -58,7 +58,7 @@ class ReadyEpisodes:
                              self.obs[sel])  # fmt: skip
 
 
-def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source=None, head: int = 32) -> ReadyEpisodes:
+def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: int) -> ReadyEpisodes:
     """Episodes made ready for an env of lookahead `horizon`; drawn ones (from `source`) with their first `head`
     (> horizon) frames written. A block's heads and first observations are made in one call: at ~3 episodes a call
     (the resets of one step) a third of the frames' and look blocks' cost, and most of the observations', was the

@@ -184,7 +184,7 @@ class HumanoidVecEnv:
         self._start_ready(env_ids, ready(episodes, self.config.horizon, self.source, self.config.head_frames))
 
     def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
-        episodes, length, written = chunk.episodes, chunk.length, chunk.directive.shape[1]
+        episodes, length = chunk.episodes, chunk.length
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
         if episodes.mask.ndim == 3:  # per frame (a sampled source's), padded with its last frame
@@ -192,13 +192,9 @@ class HumanoidVecEnv:
             self.mask[env_ids, length:] = episodes.mask[:, -1:]
         else:
             self.mask[env_ids] = episodes.mask[:, None]
-        self.directive[env_ids, :written], self.look[env_ids, :written] = chunk.directive, chunk.look
-        done = written == length
-        if done:  # the rest is the last frame again, and nothing is left to write
-            self.directive[env_ids, written:], self.look[env_ids, written:] = chunk.directive[:, -1:], chunk.look[:, -1:]
         for k, i in enumerate(env_ids.tolist()):
-            self.recipes[i] = None if done else episodes.recipes[k]
-        self.written[env_ids] = self.directive.shape[1] if done else written
+            self.recipes[i] = episodes.recipes[k] if chunk.drawn else None
+        self._put_frames(env_ids, 0, chunk.directive, chunk.look, length)
         self.last_frame[env_ids] = length - 1
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
@@ -218,15 +214,19 @@ class HumanoidVecEnv:
             hi = min(length, lo + self.config.chunk_frames)
             frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
             # a drawn episode's mask is one for all its frames
-            look = look_block(frames, self.mask[rows, :1])
-            self.directive[rows, lo:hi], self.look[rows, lo:hi] = frames, look
-            if hi == length:  # the rest is the last frame again, and nothing is left to write
-                self.directive[rows, hi:] = frames[:, -1:]
-                self.look[rows, hi:] = look[:, -1:]
-                for i in rows:
-                    self.recipes[i] = None
-                hi = self.directive.shape[1]
-            self.written[rows] = hi
+            self._put_frames(rows, lo, frames, look_block(frames, self.mask[rows, :1]), length)
+
+    def _put_frames(self, rows, lo: int, frames: torch.Tensor, look: torch.Tensor, length: int) -> None:
+        """Directive frames lo.. (K, W, F) of envs `rows` and their look blocks into the buffers; a directive that
+        ends with them (of `length` frames) is padded with its last frame and has nothing left to write."""
+        hi = lo + frames.shape[1]
+        self.directive[rows, lo:hi], self.look[rows, lo:hi] = frames, look
+        if hi == length:
+            self.directive[rows, hi:], self.look[rows, hi:] = frames[:, -1:], look[:, -1:]
+            for i in torch.as_tensor(rows).tolist():
+                self.recipes[i] = None
+            hi = self.directive.shape[1]
+        self.written[rows] = hi
 
     # -- stepping -------------------------------------------------------------------------------------------
 
@@ -243,7 +243,7 @@ class HumanoidVecEnv:
         self.t += 1
         if (self.t + self.config.horizon >= self.written).any():  # frames t..t+H are read: write those behind,
             # and with them those that would be within TOP_UP_AHEAD steps
-            soon = (self.t + self.config.horizon + TOP_UP_AHEAD >= self.written) & (self.written < self.look.shape[1])
+            soon = (self.t + self.config.horizon + TOP_UP_AHEAD >= self.written) & (self.written < self.directive.shape[1])
             self._write_ahead(torch.nonzero(soon).squeeze(1))
         contacts = torch.from_numpy(self.pool.contacts.copy())
         out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
