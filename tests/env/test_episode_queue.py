@@ -32,7 +32,7 @@ def test_the_queue_draws_the_samplers_blocks_in_order_and_their_frames_are_sampl
     assert [len(chunks) for chunks in taken] == [1, 1, 2, 1, 2]
     assert all(chunk.drawn for chunks in taken for chunk in chunks)
     blocks = [reference.sample(4) for _ in range(3)]
-    frames = torch.cat([sampler.frames(c.episodes.recipes, 0, 60) for chunks in taken for c in chunks])
+    frames = torch.cat([_directives(queue, chunks) for chunks in taken])
     assert torch.equal(frames, torch.cat([b.directive for b in blocks])[:11])
     chunk = taken[2][1]  # the third take's second chunk: the first two episodes of block 2
     assert torch.equal(chunk.episodes.mask, blocks[1].mask[:2])
