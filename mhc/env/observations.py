@@ -18,6 +18,8 @@ x and y is given. A step then gathers H whole rows per env and only turns the pl
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -136,18 +138,54 @@ def pose_features(frames: torch.Tensor) -> torch.Tensor:
     ), dim=-1)  # fmt: skip
 
 
-def _look_pairs() -> tuple[torch.Tensor, torch.Tensor, int]:
-    """Columns of LOOK_INDEX that hold the (x, y) parts of world-frame vectors, points first (the augmentation's
-    planar pairs restricted to the lookahead's channels), and how many of them are points."""
+def _look_pairs() -> tuple[torch.Tensor, torch.Tensor, set[int]]:
+    """Columns of LOOK_INDEX that hold the (x, y) parts of world-frame vectors (the augmentation's planar pairs
+    restricted to the lookahead's channels), in column order, and the x columns of those that are points."""
     x_idx, y_idx, num_points = planar_pairs()
     column = {int(c): k for k, c in enumerate(LOOK_INDEX)}
-    kept = [k for k in range(len(x_idx)) if int(x_idx[k]) in column]
-    points = sum(1 for k in kept if k < num_points)
-    xs, ys = [column[int(x_idx[k])] for k in kept], [column[int(y_idx[k])] for k in kept]
-    return torch.tensor(xs), torch.tensor(ys), points
+    kept = sorted((column[int(x_idx[k])], column[int(y_idx[k])], k < num_points) for k in range(len(x_idx))
+                  if int(x_idx[k]) in column)  # fmt: skip
+    return torch.tensor([x for x, _, _ in kept]), torch.tensor([y for _, y, _ in kept]), {x for x, _, p in kept if p}
 
 
-PAIR_X, PAIR_Y, PAIR_POINTS = _look_pairs()
+PAIR_X, PAIR_Y, _POINT_X = _look_pairs()
+
+
+@dataclass(frozen=True)
+class PairRun:
+    """`count` planar pairs of the lookahead's values, x at columns start + k · stride and y right after it; points
+    (positions, taken relative to the root's ground point) or directions. `first`: the run's first pair in
+    PAIR_X order."""
+
+    start: int
+    count: int
+    stride: int
+    point: bool
+    first: int
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.count * self.stride
+
+
+def _pair_runs() -> tuple[PairRun, ...]:
+    """PAIR_X as runs of evenly spaced pairs (3 here: the root position, the root's four direction vectors and its
+    heading, the bodies' global positions), so turning them reads strided slices: as gathered columns the
+    compiled post-physics kernel took ~0.4 ms more a step at N = 64, H = 10."""
+    runs: list[PairRun] = []
+    for k, (x, y) in enumerate(zip(PAIR_X.tolist(), PAIR_Y.tolist(), strict=True)):
+        if y != x + 1:
+            raise ValueError(f"planar pair at look columns {x}, {y}: y must follow x")
+        point, last = x in _POINT_X, runs[-1] if runs else None
+        stride = x - last.start if last and last.count == 1 else last.stride if last else 2
+        if last and last.point == point and stride >= 2 and x == last.start + last.count * stride:
+            runs[-1] = PairRun(last.start, last.count + 1, stride, point, last.first)
+        else:
+            runs.append(PairRun(x, 1, 2, point, k))
+    return tuple(runs)
+
+
+PAIR_RUNS = _pair_runs()
 # one look block frame: the lookahead's values, its mask bits, then whether each pair's x (all pairs), y is given
 LOOK_VALUES = slice(0, LOOK_SIZE)
 LOOK_BITS = slice(LOOK_SIZE, LOOK_SIZE + MASK_BITS)
@@ -180,14 +218,20 @@ def turn_look(current: torch.Tensor, blocks: torch.Tensor) -> torch.Tensor:
     yaw = heading_angle(LAYOUT.view(current, "root_quat"))
     cos, sin = torch.cos(yaw).view(n, 1, 1), torch.sin(yaw).view(n, 1, 1)
     origin = LAYOUT.view(current, "root_pos")[:, None, :2]
-    values = blocks[..., LOOK_VALUES]
-    x, y = values.index_select(-1, PAIR_X), values.index_select(-1, PAIR_Y)
-    x[..., :PAIR_POINTS] -= origin[..., :1]
-    y[..., :PAIR_POINTS] -= origin[..., 1:]
-    turned_x = (cos * x + sin * y) * blocks[..., LOOK_GIVEN_X]
-    turned_y = (cos * y - sin * x) * blocks[..., LOOK_GIVEN_Y]
-    values = values.index_copy(-1, PAIR_X, turned_x).index_copy(-1, PAIR_Y, turned_y)
-    return torch.cat((values, blocks[..., LOOK_BITS]), dim=-1).reshape(n, -1)
+    values, pieces, column = blocks[..., LOOK_VALUES], [], 0
+    for run in PAIR_RUNS:
+        pieces.append(values[..., column : run.start])
+        pairs = values[..., run.start : run.stop].unflatten(-1, (run.count, run.stride))
+        x, y = pairs[..., 0], pairs[..., 1]
+        if run.point:
+            x, y = x - origin[..., :1], y - origin[..., 1:]
+        given = slice(run.first, run.first + run.count)
+        turned_x = (cos * x + sin * y) * blocks[..., LOOK_GIVEN_X][..., given]
+        turned_y = (cos * y - sin * x) * blocks[..., LOOK_GIVEN_Y][..., given]
+        pieces.append(torch.cat((turned_x[..., None], turned_y[..., None], pairs[..., 2:]), -1).flatten(-2))
+        column = run.stop
+    pieces += [values[..., column:], blocks[..., LOOK_BITS]]
+    return torch.cat(pieces, dim=-1).reshape(n, -1)
 
 
 def observation_of(frames: torch.Tensor, window: torch.Tensor) -> torch.Tensor:
