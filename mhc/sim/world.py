@@ -8,6 +8,7 @@ All state goes in and out as numpy arrays (N, ...) so the env can batch the rest
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from itertools import chain
 from operator import itemgetter
 
 import numpy as np
@@ -75,6 +76,8 @@ class SimState:
         """The states at rows (an index or a slice)."""
         return SimState(*(getattr(self, f.name)[rows] for f in fields(SimState)))
 
+
+_first, _second = itemgetter(0), itemgetter(1)
 
 HUMANOID_SPACING = 20.0  # m between humanoids in one world
 
@@ -250,21 +253,21 @@ class BulletWorld:
         """Every humanoid's state (or only those in `indices`) as numpy arrays (N, ...), written into `out` when
         given (other rows untouched).
 
-        The PyBullet calls fill flat arrays; the conversions run once, vectorised over the humanoids."""
+        The PyBullet calls fill flat lists; the conversions run once, vectorised over the humanoids."""
         c = self.client
         rows = np.arange(len(self.humanoids)) if indices is None else np.asarray(indices)
         out = out or empty_state(len(self.humanoids))
-        base = np.empty((len(rows), 13))
-        positions = np.empty((len(rows), self._position_width))
-        velocities = np.empty((len(rows), spec.NUM_DOFS))
-        for k, i in enumerate(rows):
-            h = self.humanoids[i]
-            base[k] = sum(p.getBasePositionAndOrientation(h.id, physicsClientId=c), ()) + sum(
-                p.getBaseVelocity(h.id, physicsClientId=c), ()
-            )
-            states = p.getJointStatesMultiDof(h.id, self.joints, physicsClientId=c)
-            positions[k] = [x for s in states for x in s[0]]
-            velocities[k] = [x for s in states for x in s[1]]
+        base, joints = [], []  # flat Python lists, made arrays once: per-row array writes cost ~0.1 ms more a step
+        for i in rows.tolist():
+            body = self.humanoids[i].id
+            base += sum(p.getBasePositionAndOrientation(body, physicsClientId=c), ())
+            base += sum(p.getBaseVelocity(body, physicsClientId=c), ())
+            joints += p.getJointStatesMultiDof(body, self.joints, physicsClientId=c)  # a joint: position, velocity, ...
+        base = np.array(base).reshape(len(rows), 13)
+        positions = np.fromiter(chain.from_iterable(map(_first, joints)), float, len(rows) * self._position_width)
+        positions = positions.reshape(len(rows), self._position_width)
+        velocities = np.fromiter(chain.from_iterable(map(_second, joints)), float, len(rows) * spec.NUM_DOFS)
+        velocities = velocities.reshape(len(rows), spec.NUM_DOFS)
         quat, ang = base[:, 3:7], base[:, 10:13]
         com = _rotate(quat, self.humanoids[0].base_com)  # the base frame is the pelvis COM frame
         out.root_pos[rows] = base[:, 0:3] - com - self.offsets[rows]
