@@ -187,14 +187,10 @@ class HumanoidVecEnv:
         episodes, length = chunk.episodes, chunk.length
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
-        if episodes.mask.ndim == 3:  # per frame (a sampled source's), padded with its last frame
-            self.mask[env_ids, :length] = episodes.mask
-            self.mask[env_ids, length:] = episodes.mask[:, -1:]
-        else:
-            self.mask[env_ids] = episodes.mask[:, None]
         for k, i in enumerate(env_ids.tolist()):
             self.recipes[i] = episodes.recipes[k] if chunk.drawn else None
-        self._put_frames(env_ids, 0, chunk.directive, chunk.look, length)
+        mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # per frame, or one for all
+        self._put_frames(env_ids, 0, chunk.directive, chunk.look, mask, length)
         self.last_frame[env_ids] = length - 1
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
@@ -213,16 +209,20 @@ class HumanoidVecEnv:
             length = int(self.last_frame[rows[0]]) + 1  # drawn episodes of one source share their length
             hi = min(length, lo + self.config.chunk_frames)
             frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
-            # a drawn episode's mask is one for all its frames
-            self._put_frames(rows, lo, frames, look_block(frames, self.mask[rows, :1]), length)
+            mask = self.mask[rows, :1]  # a drawn episode's mask is one for all its frames
+            self._put_frames(rows, lo, frames, look_block(frames, mask), mask, length)
 
-    def _put_frames(self, rows, lo: int, frames: torch.Tensor, look: torch.Tensor, length: int) -> None:
-        """Directive frames lo.. (K, W, F) of envs `rows` and their look blocks into the buffers; a directive that
-        ends with them (of `length` frames) is padded with its last frame and has nothing left to write."""
+    def _put_frames(self, rows, lo: int, frames: torch.Tensor, look: torch.Tensor, mask: torch.Tensor,
+                    length: int) -> None:
+        """Directive frames lo.. (K, W, F) of envs `rows`, their look blocks and masks (that broadcast against
+        them) into the buffers; a directive that ends with them (of `length` frames) is padded with its last frame
+        and has nothing left to write. Masks are written with their frames, not whole: at N = 64 under random
+        actions a drawn episode reads ~28 of its 310 frames."""
         hi = lo + frames.shape[1]
-        self.directive[rows, lo:hi], self.look[rows, lo:hi] = frames, look
+        self.directive[rows, lo:hi], self.look[rows, lo:hi], self.mask[rows, lo:hi] = frames, look, mask
         if hi == length:
             self.directive[rows, hi:], self.look[rows, hi:] = frames[:, -1:], look[:, -1:]
+            self.mask[rows, hi:] = mask[:, -1:]
             for i in torch.as_tensor(rows).tolist():
                 self.recipes[i] = None
             hi = self.directive.shape[1]
