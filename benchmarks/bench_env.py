@@ -11,7 +11,10 @@ in its bounds), stepped as its gym wrapper steps it (reward, action, physics sub
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
 Prints one row per (P workers, N envs per worker): the env, the bare loop and DeepMimic's env at 60 Hz run in
 turn in 0.5 s slices, so the three share the machine's moments (its speed drifts by 10 % and more within a run),
-and the ratios env / bare and env / DeepMimic are medians over the slices. Then the bare loop with one PyBullet
+and the ratios env / bare and env / DeepMimic are medians over the slices. With P = 2 the bare loop and
+DeepMimic's env run as P processes side by side too (per core: their steps over P), since processes sharing the
+cores slow each other; the first row of each N also runs one bare loop alone, and the last line gives how fast
+the P side by side ran per core against it. Then the bare loop with one PyBullet
 client per humanoid instead of all of a worker's humanoids in one client, interleaved the same way.
 usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled] [--sizes 1 4 16 64]
        [--workers 1 2]
@@ -33,6 +36,7 @@ from mhc.augment import MPlus, build_pairs
 from mhc.env.sharded import ShardedVecEnv
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler, shard_seeds
+from mhc.ipc import spawn_worker, stop_workers
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
 from mhc.quiet import silenced_output
 from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
@@ -120,6 +124,42 @@ class DeepMimicLoop:
         self.env._pybullet_client.disconnect()
 
 
+def _loop_worker(conn, loop_class, args: tuple) -> None:
+    """One loop_class(*args) in this process: runs it for the seconds it is sent, answers (steps, seconds)."""
+    loop = loop_class(*args)
+    conn.send(None)
+    try:
+        while (seconds := conn.recv()) is not None:
+            conn.send(loop.run(seconds))
+    finally:
+        loop.close()
+
+
+class LoopWorkers:
+    """`workers` copies of loop_class(*args), each in its own process, run side by side: what P env workers are
+    compared with, since loops sharing this machine's cores slow each other (the bare loop's two workers on 2
+    cores ran 93 % as fast each as one alone, the issue measured). run() gives the steps of all of them."""
+
+    def __init__(self, loop_class, args: tuple, workers: int):
+        self.procs, self.conns = [], []
+        for _ in range(workers):
+            proc, conn = spawn_worker(_loop_worker, loop_class, args)
+            self.procs.append(proc)
+            self.conns.append(conn)
+        for conn in self.conns:
+            conn.recv()
+
+    def run(self, seconds: float) -> tuple[int, float]:
+        start = time.perf_counter()
+        for conn in self.conns:
+            conn.send(seconds)
+        steps = sum(conn.recv()[0] for conn in self.conns)
+        return steps, time.perf_counter() - start
+
+    def close(self) -> None:
+        stop_workers(self.conns, self.procs, None, timeout=10)
+
+
 class EnvLoop:
     """n * workers envs stepped with uniform random actions. mode "in-process" (workers=1), "physics"
     (HumanoidVecEnv: PyBullet in the workers, env logic here) or "sharded" (whole envs in the workers, each with
@@ -164,6 +204,11 @@ def interleaved(loops: dict, seconds: float, slice_seconds: float = 0.5) -> dict
     return rates
 
 
+def _ratio(rates: dict[str, list[float]], a: str, b: str) -> float:
+    """The median over slices of loop a's rate over loop b's (slices of one round run back to back)."""
+    return statistics.median(x / y for x, y in zip(rates[a], rates[b], strict=True))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=3.0)
@@ -191,22 +236,38 @@ def main() -> None:
           f"DeepMimic's env at 60 Hz in 0.5 s slices ({args.seconds:g} s of each), ratios are medians over the slices")
     print(f"pybullet's DeepMimic env at its default 240 Hz: {steps / elapsed:.0f} control steps/s")
     print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} "
-          f"{'DeepMimic /s':>13} {'env/DeepMimic':>14} {'resets/step':>12}")  # fmt: skip
+          f"{'DeepMimic /s/core':>18} {'env/DeepMimic':>14} {'resets/step':>12}")  # fmt: skip
     median = statistics.median
+    scaling = {}
     for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
         if workers not in args.workers:
             continue
+        # P > 1: P bare loops and P DeepMimic envs side by side, each in its own process, as the env's workers run
+        side = LoopWorkers(DeepMimicLoop, (1.0 / 60.0,), workers) if workers > 1 else deepmimic
         for n in args.sizes:
+            bare_side = LoopWorkers(BareLoop, (n, physics), workers) if workers > 1 else bare[n]
             for mode in modes:
                 env = EnvLoop(samplers, n, workers, config, mode)
-                rates = interleaved({"env": env, "bare": bare[n], "deepmimic": deepmimic}, args.seconds)
+                loops = {"env": env, "bare": bare_side, "deepmimic": side}
+                if workers > 1 and mode == modes[0]:
+                    loops["bare alone"] = bare[n]
+                rates = interleaved(loops, args.seconds)
                 env.close()
-                per_core = [rate / workers for rate in rates["env"]]
-                to_bare = median(e / b for e, b in zip(per_core, rates["bare"], strict=True))
-                to_deepmimic = median(e / d for e, d in zip(per_core, rates["deepmimic"], strict=True))
-                print(f"{workers:>2} {n:>8} {mode:>10} {median(rates['bare']):>13.0f} {median(per_core):>12.0f} "
-                      f"{to_bare:>9.2f} {median(rates['deepmimic']):>13.0f} {to_deepmimic:>14.2f} "
+                per_core = {name: [rate / (1 if name == "bare alone" else workers) for rate in r]
+                            for name, r in rates.items()}  # fmt: skip
+                if "bare alone" in per_core:
+                    scaling[(workers, n)] = _ratio(per_core, "bare", "bare alone")
+                print(f"{workers:>2} {n:>8} {mode:>10} {median(per_core['bare']):>13.0f} "
+                      f"{median(per_core['env']):>12.0f} {_ratio(per_core, 'env', 'bare'):>9.2f} "
+                      f"{median(per_core['deepmimic']):>18.0f} {_ratio(per_core, 'env', 'deepmimic'):>14.2f} "
                       f"{env.dones / max(1, env.steps):>12.3f}")  # fmt: skip
+            if workers > 1:
+                bare_side.close()
+        if workers > 1:
+            side.close()
+    if scaling:
+        print("bare loops side by side, per core against one alone: "
+              + ", ".join(f"P={w} N={n} {r:.2f}" for (w, n), r in scaling.items()))  # fmt: skip
     own = {}
     for n in (n for n in args.sizes if n > 1):
         loop = BareLoop(n, physics, clients=n)
