@@ -92,11 +92,22 @@ class EpisodeQueue:
         self.source, self.block, self.head, self.horizon = source, block, head, horizon
         self.block_episodes, self.used = None, 0
         self._state_before = None
+        self._next = None  # (source state before it, block): the next block, drawn ahead by prefetch
+
+    def _drawn_block(self) -> tuple[dict | None, ReadyEpisodes]:
+        state = self.source.state_dict() if hasattr(self.source, "state_dict") else None
+        drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
+        return state, ready(drawn, self.horizon, self.source, self.head)
 
     def _draw(self) -> None:
-        self._state_before = self.source.state_dict() if hasattr(self.source, "state_dict") else None
-        drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
-        self.block_episodes, self.used = ready(drawn, self.horizon, self.source, self.head), 0
+        self._state_before, self.block_episodes = self._next or self._drawn_block()
+        self._next, self.used = None, 0
+
+    def prefetch(self) -> None:
+        """Draw the next block now if the current one is half handed out and none is drawn ahead: the same draws
+        in the same order, made at a moment that suits the caller (a sharded env's worker, between steps)."""
+        if self._next is None and self.block_episodes is not None and 2 * self.used >= self.block:
+            self._next = self._drawn_block()
 
     def take(self, n: int) -> list[ReadyEpisodes]:
         """The next n episodes, in chunks, one per block they come from."""
@@ -112,11 +123,12 @@ class EpisodeQueue:
 
     def flush(self) -> None:
         """Drop the queued episodes: the next take draws from the source as it stands (after a reseed, say)."""
-        self.block_episodes, self.used = None, 0
+        self.block_episodes, self.used, self._next = None, 0, None
 
     def state_dict(self) -> dict | None:
         """The source's state before the current block and how much of it was handed out (None: a source
-        without state, whose draws are not restored)."""
+        without state, whose draws are not restored). A block drawn ahead is left out: restoring redraws the
+        current block, which leaves the source where that one was drawn from."""
         if not hasattr(self.source, "state_dict"):
             return None
         if self.block_episodes is None:

@@ -59,15 +59,26 @@ def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, 
         shared.close()
         return
     conn.send(None)
+    deferred = None  # an error of the work done ahead, reported with the next command's reply
     try:
         while True:
             command, argument = receive(conn)
             if command == "close":
                 break
+            if deferred is not None:
+                conn.send((deferred, None))
+                deferred = None
+                continue
             try:
                 conn.send((None, _serve(env, shared.arrays, rows, command, argument)))
             except Exception as error:  # report, keep serving: the caller decides
                 conn.send((f"{type(error).__name__}: {error}", None))
+                continue
+            if command == "step":  # the caller is busy with the outputs: do what the next steps would wait for
+                try:
+                    env.prepare_ahead()
+                except Exception as error:  # noqa: BLE001 (reported with the next reply, as a step's own errors are)
+                    deferred = f"{type(error).__name__}: {error}"
     finally:
         env.close()
         shared.close()

@@ -212,6 +212,20 @@ class HumanoidVecEnv:
             mask = self.mask[rows, :1]  # a drawn episode's mask is one for all its frames
             self._put_frames(rows, lo, frames, look_block(frames, mask), mask, length)
 
+    def _due_within(self, steps: int) -> torch.Tensor:
+        """(N,) bool: envs whose directive has frames still to write that a step within `steps` would read."""
+        return (self.t + self.config.horizon + steps >= self.written) & (self.written < self.directive.shape[1])
+
+    def prepare_ahead(self) -> None:
+        """Work later steps would do, done now, with the same results: the next chunk of the directives a step
+        within TOP_UP_AHEAD / 2 would need (with those of every env due within TOP_UP_AHEAD, as a step batches
+        them), and the queue's next block of episodes. A sharded env's workers run it between steps, while the
+        caller copies their outputs and computes the next actions, instead of inside a step that the other workers
+        then wait for."""
+        if self._due_within(TOP_UP_AHEAD // 2).any():
+            self._write_ahead(torch.nonzero(self._due_within(TOP_UP_AHEAD)).squeeze(1))
+        self.queue.prefetch()
+
     def _put_frames(self, rows, lo: int, frames: torch.Tensor, look: torch.Tensor, mask: torch.Tensor,
                     length: int) -> None:
         """Directive frames lo.. (K, W, F) of envs `rows`, their look blocks and masks (that broadcast against
@@ -243,8 +257,7 @@ class HumanoidVecEnv:
         self.t += 1
         if (self.t + self.config.horizon >= self.written).any():  # frames t..t+H are read: write those behind,
             # and with them those that would be within TOP_UP_AHEAD steps
-            soon = (self.t + self.config.horizon + TOP_UP_AHEAD >= self.written) & (self.written < self.directive.shape[1])
-            self._write_ahead(torch.nonzero(soon).squeeze(1))
+            self._write_ahead(torch.nonzero(self._due_within(TOP_UP_AHEAD)).squeeze(1))
         contacts = torch.from_numpy(self.pool.contacts.copy())
         out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
                         self.mask, self.look, self.t, action, self.prev_action, target_quat, self.terminate_on_fall,

@@ -189,6 +189,31 @@ def test_drawn_directives_are_written_a_chunk_ahead_and_equal_the_samplers_own(d
         assert env.written.tolist() == [65, 65] and torch.equal(env.directive[:, 60:], expected[:, -1:].expand(-1, 5, -1))
 
 
+def test_work_prepared_ahead_between_steps_leaves_every_output_as_it_was(deepmimic_dataset):
+    """prepare_ahead (what a sharded env's workers run between steps) writes directive chunks and draws the next
+    block of episodes early; the steps' outputs stay those of an env that does it all inside its steps."""
+    mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
+    config = EnvConfig(episode_length=60, horizon=5, episode_block=2, head_frames=12, chunk_frames=16)
+    generator = torch.Generator().manual_seed(2)
+    plain, ahead = (HumanoidVecEnv(4, EpisodeSampler(mplus, 60, (20, 40), p_fallen=0.0, seed=7), config)
+                    for _ in range(2))  # fmt: skip
+    with plain, ahead:
+        assert torch.equal(plain.reset(), ahead.reset())
+        earlier, dones = 0, 0
+        for _ in range(60):
+            action = torch.rand(4, 28, generator=generator) * 2 - 1
+            got, expected = (dict(zip(("obs", "reward", "done", "info"), env.step(action), strict=True))
+                             for env in (ahead, plain))  # fmt: skip
+            for name in ("obs", "reward", "done"):
+                assert torch.equal(got[name], expected[name]), name
+            for name, value in expected["info"].items():
+                assert torch.equal(torch.as_tensor(got["info"][name]), torch.as_tensor(value)), name
+            ahead.prepare_ahead()
+            earlier += int((ahead.written > plain.written).any())
+            dones += int(expected["done"].sum())
+        assert earlier > 0 and dones > 0  # it did write ahead, and episodes ended and restarted
+
+
 def test_blowups_are_detected_by_hand_built_cases():
     frames = torch.zeros(3, LAYOUT.size)
     frames[1, 0] = float("nan")

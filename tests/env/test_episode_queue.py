@@ -78,3 +78,23 @@ def test_a_flushed_queue_draws_afresh(deepmimic_dataset):
     queue.flush()
     reference.sample(4)
     assert torch.equal(_directives(queue, queue.take(2)), reference.sample(4).directive[:2])
+
+
+def test_a_block_drawn_ahead_holds_the_next_episodes_and_a_snapshot_leaves_it_out(deepmimic_dataset):
+    plain, ahead = EpisodeQueue(_sampler(deepmimic_dataset), 4), EpisodeQueue(_sampler(deepmimic_dataset), 4)
+    for n in (1, 2, 3, 1, 4, 3):  # the last take goes into a new block and hands out 2 of its 4
+        assert torch.equal(_directives(ahead, ahead.take(n)), _directives(plain, plain.take(n)))
+        ahead.prefetch()
+    before = ahead.source.state_dict()["numpy"]
+    ahead.prefetch()  # nothing more: the next block is already drawn
+    assert ahead.source.state_dict()["numpy"] == before
+    state = ahead.state_dict()
+    expected = _directives(ahead, ahead.take(2))  # the rest of the block
+    assert torch.equal(expected, _directives(plain, plain.take(2)))
+    ahead.take(1)  # from the block drawn ahead: no draw
+    assert ahead.source.state_dict()["numpy"] == before != plain.source.state_dict()["numpy"]
+    restored = EpisodeQueue(_sampler(deepmimic_dataset, seed=99), 4)
+    restored.load_state_dict(state)
+    assert torch.equal(_directives(restored, restored.take(2)), expected)
+    # the block drawn ahead is not in the snapshot: the source is where it is without drawing ahead
+    assert restored.source.state_dict()["numpy"] == plain.source.state_dict()["numpy"]
