@@ -42,6 +42,7 @@ from mhc.quiet import silenced_output
 from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
 
 SETTLE_SECONDS = 2.0
+WARMUP_SECONDS = 0.1
 
 
 class BareLoop:
@@ -193,12 +194,16 @@ class EnvLoop:
         self.env.close()
 
 
-def interleaved(loops: dict, seconds: float, slice_seconds: float = 0.5) -> dict[str, list[float]]:
+def interleaved(loops: dict, seconds: float, slice_seconds: float = 0.5,
+                warmup_seconds: float = WARMUP_SECONDS) -> dict[str, list[float]]:  # fmt: skip
     """Rates (steps/s) of each loop in alternating slices of ~slice_seconds, ~seconds of each in all: this
-    machine's speed drifts by 10 % and more between runs, so loops compared in one row share its moments."""
+    machine's speed drifts by 10 % and more between runs, so loops compared in one row share its moments. Each
+    slice starts with warmup_seconds of untimed steps: worker processes idle while the other loops run, and this
+    VM's idle virtual CPUs come back slow (see mhc.ipc.receive)."""
     rates = {name: [] for name in loops}
     for _ in range(max(1, round(seconds / slice_seconds))):
         for name, loop in loops.items():
+            loop.run(warmup_seconds)
             steps, elapsed = loop.run(slice_seconds)
             rates[name].append(steps / elapsed)
     return rates
