@@ -19,6 +19,15 @@ def _samplers(dataset, count: int) -> list[EpisodeSampler]:
     return [EpisodeSampler(mplus, 120, (60, 90), p_fallen=0.0, seed=s) for s in shard_seeds(5, count)]
 
 
+class _FramesFailAfterHead(EpisodeSampler):
+    """A sampler whose directives cannot be written past their first frames (a source broken mid-run)."""
+
+    def frames(self, recipes: list, lo: int, hi: int):
+        if lo > 0:
+            raise OSError(f"frames {lo}..{hi} unreadable")
+        return super().frames(recipes, lo, hi)
+
+
 def _actions(steps: int, n: int) -> list[torch.Tensor]:
     generator = torch.Generator().manual_seed(1)
     return [torch.rand(n, 28, generator=generator) * 2 - 1 for _ in range(steps)]
@@ -82,3 +91,17 @@ def test_sharded_env_reports_worker_errors_and_bad_snapshots(deepmimic_dataset, 
             env.reset()
         with pytest.raises(ValueError, match="snapshot of 3 env workers, this env has 2"):
             env.load_state_dict({"shards": [{}, {}, {}], "physics": []}, str(tmp_path / "x"))
+
+
+def test_a_failure_in_the_work_done_between_steps_comes_back_with_the_next_reply(deepmimic_dataset):
+    """The workers write directive chunks ahead between steps (prepare_ahead): a source that fails there comes
+    back as one clear error with the next step, and the worker stays up to report it (here after the first step,
+    the step that needs the chunk itself being the second)."""
+    mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
+    sources = [_FramesFailAfterHead(mplus, 120, (60, 90), p_fallen=0.0, seed=s) for s in shard_seeds(5, 2)]
+    config = EnvConfig(episode_length=120, early_termination=False, head_frames=12, chunk_frames=16)
+    with ShardedVecEnv(2, sources, config) as env:
+        env.reset()
+        with pytest.raises(RuntimeError, match=r"env worker failed: OSError: frames 12\.\.28 unreadable"):
+            for action in _actions(12, 2):
+                env.step(action)
