@@ -9,6 +9,7 @@ import torch
 from mhc.layout import LAYOUT
 from mhc.masks import preset_mask
 from mhc.rewards import compute_energy_cost, compute_reward, compute_tracking_reward
+from mhc.rotations import matrix_to_rot6d, quat_from_axis_angle, quat_to_matrix, rot6d_to_matrix
 
 
 def _pair(deepmimic_dataset):
@@ -48,6 +49,15 @@ def test_joint_term_uses_only_selected_bodies(deepmimic_dataset):
     terms = compute_tracking_reward(sim, target, mask[None])
     expected = (math.exp(-40 * 0.01) + 13) / 14  # 14 selected bodies, one 1 cm off
     assert math.isclose(terms.joints.item(), expected, rel_tol=1e-4)
+
+
+def test_joint_term_compares_joint_rotation_angles_under_proprio(deepmimic_dataset):
+    sim, target = _pair(deepmimic_dataset)
+    rot6d = LAYOUT.view(target, "joint_rot6d")  # (1, 15, 6)
+    turn = quat_to_matrix(quat_from_axis_angle(torch.tensor([0.6, 0.0, 0.8]), torch.tensor(0.1)))
+    rot6d[:, 9] = matrix_to_rot6d(rot6d_to_matrix(rot6d[:, 9]) @ turn)  # one body's rotation 0.1 rad off
+    terms = compute_tracking_reward(sim, target, preset_mask("proprio")[None])
+    assert math.isclose(terms.joints.item(), (math.exp(-40 * 0.1) + 14) / 15, rel_tol=1e-4)  # 15 bodies selected
 
 
 def test_orientation_term_from_heading_alone(deepmimic_dataset):
