@@ -65,15 +65,19 @@ def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: in
     call's own."""
     if isinstance(episodes, DrawnEpisodes):
         directive = source.frames(episodes.recipes, 0, min(head, episodes.length))
-        mask = episodes.mask[:, None]  # a drawn episode's mask is one for all its frames
     else:
         directive = episodes.directive
-        mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # a shared mask broadcasts
-    look = look_block(directive, mask)
+    look = look_block(directive, frame_mask(episodes))
     # at t = 0 the lookahead is frames 1..H, the last frame repeated past a directive's end (as the env pads it)
     window = look.index_select(1, torch.arange(1, horizon + 1).clamp(max=look.shape[1] - 1))
     obs = observation_of(episodes.init, window)
     return ReadyEpisodes(episodes, directive, look, state_from_frames(episodes.init), obs)
+
+
+def frame_mask(episodes: EpisodeBatch | DrawnEpisodes) -> torch.Tensor:
+    """The episodes' masks shaped to broadcast against their directive frames (K, W, F): per-frame masks (K, L, F)
+    as they are, a mask for all frames (K, F), as a drawn episode's always is, as (K, 1, F)."""
+    return episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]
 
 
 def draws_lazily(source) -> bool:

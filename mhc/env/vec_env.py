@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from mhc.env.actions import ActionMap, TorqueEstimate
-from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, ready
+from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, frame_mask, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.episodes import EpisodeBatch
@@ -189,8 +189,7 @@ class HumanoidVecEnv:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
         for k, i in enumerate(env_ids.tolist()):
             self.recipes[i] = episodes.recipes[k] if chunk.drawn else None
-        mask = episodes.mask if episodes.mask.ndim == 3 else episodes.mask[:, None]  # per frame, or one for all
-        self._put_frames(env_ids, 0, chunk.directive, chunk.look, mask, length)
+        self._put_frames(env_ids, 0, chunk.directive, chunk.look, frame_mask(episodes), length)
         self.last_frame[env_ids] = length - 1
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
@@ -255,8 +254,8 @@ class HumanoidVecEnv:
         target_quat = self._run("actions", self.actions.to_joint_quat, action)
         self.pool.step(target_quat.double().numpy())
         self.t += 1
-        if (self.t + self.config.horizon >= self.written).any():  # frames t..t+H are read: write those behind,
-            # and with them those that would be within TOP_UP_AHEAD steps
+        if self._due_within(0).any():  # frames t..t+H are read: write those behind, and with them those that
+            # would be within TOP_UP_AHEAD steps
             self._write_ahead(torch.nonzero(self._due_within(TOP_UP_AHEAD)).squeeze(1))
         contacts = torch.from_numpy(self.pool.contacts.copy())
         out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
