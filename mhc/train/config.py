@@ -74,7 +74,8 @@ class ModelConfig:
 class PPOConfig:
     """rollout: control steps per env per iteration; bf16: run the update's forward and backward passes in
     bfloat16 autocast (2.7x faster at batch 1,024 on this CPU's AMX unit), with the ratio's baseline
-    log-probabilities recomputed in bf16 first (mhc.train.ppo.behaviour_log_probs); the rollout stays fp32."""
+    log-probabilities recomputed in bf16 first (mhc.train.ppo.behaviour_log_probs), and act in the rollout with a
+    bf16 copy of the controller (mhc.train.networks.ActingController: the rollout 12-13 % faster)."""
 
     gamma: float = 0.99
     lam: float = 0.95

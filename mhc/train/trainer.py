@@ -31,7 +31,7 @@ from mhc.train.amp import DemoWindows, PartDiscriminators, PoseFrames, ReplayBuf
 from mhc.train.checkpoint import load_checkpoint, save_checkpoint
 from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
 from mhc.train.logger import TrainLogger
-from mhc.train.networks import Critic, RunningNorm, bf16_autocast, build_controller
+from mhc.train.networks import ActingController, Critic, RunningNorm, bf16_autocast, build_controller
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 CHECKPOINT = "checkpoint.pt"
@@ -96,6 +96,7 @@ class Trainer:
         self.device = _pick_device(config.run.device)
         models = build_models(config, self.env.observation_size)
         self.controller, self.critic, self.obs_norm, self.disc = (m.to(self.device) for m in models)
+        self.acting = ActingController(self.controller, config.ppo.bf16)  # the rollout's forward passes
         self.disc_norm = RunningNorm(POSE_SIZE).to(self.device)
         self.demo = DemoWindows(self.dataset, config.amp.window)
         self.disc_norm.update(self.demo.features)  # fixed statistics of the dataset's poses
@@ -194,6 +195,7 @@ class Trainer:
         advantages, returns = compute_gae(rollout, last_value, c.ppo.gamma, c.ppo.lam)
         ppo_stats = ppo_update(self.controller, self.critic, normed, self.optimizer, rollout, advantages,
                                returns, c.ppo, self.generator, autocast=c.ppo.bf16)  # fmt: skip
+        self.acting.sync()
         self.obs_norm.update(rollout.obs[rollout.weight > 0])
         t2 = time.perf_counter()
         steps = rollout.rewards.numel()
@@ -227,7 +229,7 @@ class Trainer:
         obs = self.obs
         for t in range(steps):
             normed = self.obs_norm(obs.to(self.device))
-            mean = self.controller(normed)
+            mean = self.acting(normed)
             action = self.controller.sample(mean, self.generator)
             rollout.obs[t], rollout.actions[t] = obs, action.cpu()
             rollout.log_probs[t] = self.controller.log_prob(mean, action).cpu()
@@ -360,6 +362,7 @@ class Trainer:
                 self.env.load_state_dict(env_state, str(Path(scratch) / "physics"))
         except (KeyError, RuntimeError, ValueError) as exc:
             raise ValueError(f"{where}: does not fit this config ({type(exc).__name__}: {str(exc)[:300]})") from None
+        self.acting.sync()
         self.obs = payload["obs"]
         self.episodes = EpisodeStats(payload["episodes"]["returns"], payload["episodes"]["lengths"])
         self.iteration, self.samples, self.elapsed = payload["iteration"], payload["samples"], payload["elapsed"]

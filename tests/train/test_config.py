@@ -53,11 +53,13 @@ def test_the_configured_physics_reaches_the_env_and_goes_with_the_checkpoint(tmp
 
 def test_training_with_two_env_workers_resumes_bit_for_bit(tmp_path):
     """With workers > 1 the trainer's env is a ShardedVecEnv: each worker's env buffers, sampler and physics go
-    into the checkpoint and come back in its own process."""
+    into the checkpoint and come back in its own process. With bf16 the rollout acts with a bf16 copy of the
+    controller, which the resumed run must rebuild from the checkpoint's weights."""
     from mhc.env.sharded import ShardedVecEnv
     from mhc.train.trainer import Trainer
 
-    overrides = {"env.workers": 2, "env.envs_per_worker": 4, "env.p_fallen": 0.0, "ppo.minibatch": 64}
+    overrides = {"env.workers": 2, "env.envs_per_worker": 4, "env.p_fallen": 0.0, "ppo.minibatch": 64,
+                 "ppo.bf16": True}
     config = load_config(REPO / "configs" / "smoke.yaml", overrides)
     straight = Trainer(config, tmp_path, tensorboard=False)
     try:

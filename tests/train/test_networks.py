@@ -5,7 +5,7 @@ from mhc.env.observations import POSE_SIZE, pose_feature_indices
 from mhc.humanoid import spec
 from mhc.train.amp import PARTS, PartDiscriminators, PoseFrames, ReplayBuffer, style_reward
 from mhc.train.config import PPOConfig
-from mhc.train.networks import Controller, Critic, RunningNorm
+from mhc.train.networks import ActingController, Controller, Critic, RunningNorm
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 
@@ -153,3 +153,22 @@ def test_bf16_update_measures_its_ratio_against_its_own_numerics():
     stats = ppo_update(controller, critic, norm(rollout.obs.flatten(0, 1)), optimizer, rollout, advantages, returns, config,
                        torch.Generator().manual_seed(0), autocast=True)  # fmt: skip
     assert stats["clip_fraction"] == 0.0 and abs(stats["kl"]) < 1e-6
+
+
+def test_the_bf16_acting_copy_gives_the_autocast_means_and_follows_the_weights_on_sync():
+    torch.manual_seed(0)
+    controller = Controller(POSE_SIZE + 300, [64], [64, 64], -2.9)
+    obs = torch.randn(32, POSE_SIZE + 300)
+    acting, plain = ActingController(controller, bf16=True), ActingController(controller, bf16=False)
+    with torch.no_grad():
+        assert torch.equal(plain(obs), controller(obs))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            reference = controller(obs).float()
+        assert acting(obs).dtype == torch.float32 and torch.equal(acting(obs), reference)
+        for parameter in controller.parameters():  # an update moves the weights: the copy keeps the old ones
+            parameter.add_(0.05)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            moved = controller(obs).float()
+        assert not torch.equal(acting(obs), moved)
+        acting.sync()
+        assert torch.equal(acting(obs), moved)
