@@ -57,7 +57,9 @@ def behaviour_log_probs(controller: Controller, obs: torch.Tensor, actions: torc
     over 28 DoF by ~0.15, so a ratio against the rollout's fp32 log-probs starts 16-18 % off 1 at unchanged
     weights and a third of the samples clip. Against this baseline the first ratio is 1 and clipping measures
     only the update's own steps. The gradient hardly changes: the rounding is ~3 % of σ per DoF, and the
-    surrogate's gradient at ratio 1 points the same way as fp32's (cosine 0.9988 measured at |mean| 0.4)."""
+    surrogate's gradient at ratio 1 points the same way as fp32's (cosine 0.9988 measured at |mean| 0.4). The
+    rollout acts in bf16 too (mhc.train.networks.ActingController), but bf16 means depend on the batch: at its
+    batches of 128 they differed from those of 1,024 by up to 1e-3, so the baseline is recomputed all the same."""
     with bf16_autocast(obs.device, True):
         means = [controller(part) for part in obs.split(chunk)]
     return controller.log_prob(torch.cat(means).float(), actions)
