@@ -172,3 +172,30 @@ def test_the_bf16_acting_copy_gives_the_autocast_means_and_follows_the_weights_o
         assert not torch.equal(acting(obs), moved)
         acting.sync()
         assert torch.equal(acting(obs), moved)
+
+
+def test_fused_adam_steps_as_torch_adam_and_stays_fused_when_it_loads_an_unfused_state():
+    from mhc.train.trainer import adam, load_optimizer
+
+    torch.manual_seed(0)
+    weights = [torch.randn(64, 32), torch.randn(32)]
+    grads = [[torch.randn_like(w) for w in weights] for _ in range(5)]
+    fused_params, plain_params = ([torch.nn.Parameter(w.clone()) for w in weights] for _ in range(2))
+    fused = adam(fused_params, lr=1e-2, weight_decay=1e-4)
+    plain = torch.optim.Adam(plain_params, lr=1e-2, weight_decay=1e-4)
+    try:  # torch has a fused CPU Adam from 2.4 (pyproject allows 2.1)
+        torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], fused=True)
+        has_fused = True
+    except (RuntimeError, TypeError, ValueError):
+        has_fused = False
+    assert bool(fused.param_groups[0]["fused"]) == has_fused and not plain.param_groups[0]["fused"]
+    for step in grads:
+        for opt, params in ((fused, fused_params), (plain, plain_params)):
+            for p, g in zip(params, step, strict=True):
+                p.grad = g.clone()
+            opt.step()
+    for a, b in zip(fused_params, plain_params, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    load_optimizer(fused, plain.state_dict())  # an unfused checkpoint: its moments, this optimizer's kernel
+    assert bool(fused.param_groups[0]["fused"]) == has_fused
+    assert torch.equal(fused.state[fused_params[0]]["exp_avg"], plain.state[plain_params[0]]["exp_avg"])
