@@ -115,20 +115,20 @@ class ActingController:
 
     def __init__(self, controller: Controller, bf16: bool):
         self.controller = controller
-        self.copy = copy.deepcopy(controller).to(torch.bfloat16).requires_grad_(False) if bf16 else None
+        self.bf16_copy = copy.deepcopy(controller).to(torch.bfloat16).requires_grad_(False) if bf16 else None
 
     def sync(self) -> None:
         """Copy the controller's weights into the bf16 copy (after an update or a load)."""
-        if self.copy is not None:
+        if self.bf16_copy is not None:
             with torch.no_grad():
-                for mine, theirs in zip(self.copy.parameters(), self.controller.parameters(), strict=True):
+                for mine, theirs in zip(self.bf16_copy.parameters(), self.controller.parameters(), strict=True):
                     mine.copy_(theirs)
 
     def __call__(self, normed: torch.Tensor) -> torch.Tensor:
         """Action means (B, 28), fp32, of normalised observations."""
-        if self.copy is None:
+        if self.bf16_copy is None:
             return self.controller(normed)
-        return self.copy(normed.to(torch.bfloat16)).float()
+        return self.bf16_copy(normed.to(torch.bfloat16)).float()
 
 
 def build_controller(model, obs_size: int) -> Controller:
