@@ -69,9 +69,9 @@ def main() -> None:
         total = [r + u for r, u in times[on]]
         print(f"{'on ' if on else 'off'}: rollout {statistics.median(rollout):.3f} s, update "
               f"{statistics.median(update):.3f} s, iteration {statistics.median(total):.3f} s (medians)")
-    for k, name in ((0, "rollout"), (1, "update"), (None, "iteration")):
-        part = (lambda t: t[k]) if k is not None else sum
-        ratio = statistics.median(part(a) / part(b) for a, b in zip(times[True], times[False], strict=True))
+    pairs = list(zip(times[True], times[False], strict=True))
+    for name, part in (("rollout", lambda t: t[0]), ("update", lambda t: t[1]), ("iteration", sum)):
+        ratio = statistics.median(part(on) / part(off) for on, off in pairs)
         print(f"{name} on / off: {ratio:.3f} (median over pairs)")
 
 
