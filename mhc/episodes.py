@@ -9,6 +9,7 @@ from the mask sampler and is fixed over the episode.
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,16 @@ from mhc.npzfile import layout_array, read_npz_checked, write_npz_atomic
 FALLEN_VERSION = "mhc-fallen-1"
 _ROOT_XY = LAYOUT.indices("root_pos", components=[0, 1])
 _BLOCK = 16  # episodes turned per pass: ~2 MB of frames, which stays in cache (measured fastest here)
+RECIPES_PER_PIECE = 8  # recipes drawn between two yields of draw_in_pieces: ~0.4 ms here
+
+
+def run_to_end(pieces: Generator):
+    """Run a generator of work pieces (one that yields between them) to its end; returns its return value."""
+    while True:
+        try:
+            next(pieces)
+        except StopIteration as end:
+            return end.value
 
 
 @dataclass
@@ -128,7 +139,17 @@ class EpisodeSampler:
     def draw(self, n: int) -> DrawnEpisodes:
         """n training episodes with their directives still to be written (`frames`): the same random draws, in
         the same order, as `sample(n)`, so a drawn episode's frames are those sample would have given."""
-        recipes = [self._recipe() for _ in range(n)]
+        return run_to_end(self.draw_in_pieces(n))
+
+    def draw_in_pieces(self, n: int) -> Generator[None, None, DrawnEpisodes]:
+        """draw(n) as a generator that yields between pieces of its work (RECIPES_PER_PIECE recipes at a time, then
+        the initial states and masks: ~0.4-0.7 ms each here) and returns what draw(n) returns, with the same draws:
+        a sharded env's worker draws its next block in the gaps between steps and stops when the next step comes
+        (see mhc.env.episode_queue)."""
+        recipes = []
+        for start in range(0, n, RECIPES_PER_PIECE):
+            recipes += [self._recipe() for _ in range(min(RECIPES_PER_PIECE, n - start))]
+            yield
         # a directive starts at its first piece's pivot (turned about itself and placed there)
         start_xy = torch.tensor([r[0][4:6] for r in recipes], dtype=torch.float64).float().reshape(n, 2)
         init, fallen = self._initial_states(n, start_xy)

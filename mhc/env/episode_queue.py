@@ -18,13 +18,16 @@ redraws the same block and skips what was handed out, so the source ends in the 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
 import torch
 
 from mhc.env.observations import look_block, observation_of
-from mhc.episodes import DrawnEpisodes, EpisodeBatch
+from mhc.episodes import DrawnEpisodes, EpisodeBatch, run_to_end
 from mhc.sim.world import SimState, state_from_frames
+
+HEAD_ROWS_PER_PIECE = 16  # episodes whose heads ready_in_pieces writes between two yields: ~0.9 ms here
 
 
 @dataclass
@@ -63,14 +66,29 @@ def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: in
     (> horizon) frames written. A block's heads and first observations are made in one call: at ~3 episodes a call
     (the resets of one step) a third of the frames' and look blocks' cost, and most of the observations', was the
     call's own."""
+    return run_to_end(ready_in_pieces(episodes, horizon, source, head))
+
+
+def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source,
+                    head: int) -> Generator[None, None, ReadyEpisodes]:  # fmt: skip
+    """ready(...) as a generator that yields between pieces of its work (the heads HEAD_ROWS_PER_PIECE episodes at
+    a time, the look blocks, the first observations and initial states: ~0.4-1 ms each for a block of 32 here)
+    and returns what ready returns. Each episode's rows are computed as in one call: the results are the same."""
     if isinstance(episodes, DrawnEpisodes):
-        directive = source.frames(episodes.recipes, 0, min(head, episodes.length))
+        heads = []
+        for start in range(0, len(episodes.recipes), HEAD_ROWS_PER_PIECE):
+            recipes = episodes.recipes[start : start + HEAD_ROWS_PER_PIECE]
+            heads.append(source.frames(recipes, 0, min(head, episodes.length)))
+            yield
+        directive = torch.cat(heads) if len(heads) > 1 else heads[0]
     else:
         directive = episodes.directive
     look = look_block(directive, frame_mask(episodes))
+    yield
     # at t = 0 the lookahead is frames 1..H, the last frame repeated past a directive's end (as the env pads it)
     window = look.index_select(1, torch.arange(1, horizon + 1).clamp(max=look.shape[1] - 1))
     obs = observation_of(episodes.init, window)
+    yield
     return ReadyEpisodes(episodes, directive, look, state_from_frames(episodes.init), obs)
 
 
@@ -85,6 +103,26 @@ def draws_lazily(source) -> bool:
     return hasattr(source, "draw") and hasattr(source, "frames")
 
 
+class _Pieces:
+    """A generator of work pieces (see ready_in_pieces), run a few pieces at a time, and its result once done."""
+
+    def __init__(self, pieces: Generator):
+        self.pieces, self.done, self.value = pieces, False, None
+
+    def advance(self, more: Callable[[], bool] | None = None) -> None:
+        """Run pieces while more() is true (checked before each; all of them when more is None) or until done."""
+        while not self.done and (more is None or more()):
+            try:
+                next(self.pieces)
+            except StopIteration as end:
+                self.done, self.value = True, end.value
+
+    def finish(self):
+        """Run the remaining pieces; returns the generator's return value."""
+        self.advance()
+        return self.value
+
+
 class EpisodeQueue:
     """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time and made ready for an env of
     lookahead `horizon`, drawn ones with their first `head` frames written; `take(n)` hands out the next n."""
@@ -96,22 +134,35 @@ class EpisodeQueue:
         self.source, self.block, self.head, self.horizon = source, block, head, horizon
         self.block_episodes, self.used = None, 0
         self._state_before = None
-        self._next = None  # (source state before it, block): the next block, drawn ahead by prefetch
+        self._next = None  # _Pieces of the next block (source state before it, block), drawn ahead by prefetch
 
-    def _drawn_block(self) -> tuple[dict | None, ReadyEpisodes]:
+    def _block_pieces(self) -> Generator[None, None, tuple[dict | None, ReadyEpisodes]]:
+        """Draw the next block and make it ready, yielding between pieces of the work; returns (the source's
+        state before the draw, the ready block)."""
         state = self.source.state_dict() if hasattr(self.source, "state_dict") else None
-        drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
-        return state, ready(drawn, self.horizon, self.source, self.head)
+        if hasattr(self.source, "draw_in_pieces"):
+            drawn = yield from self.source.draw_in_pieces(self.block)
+        else:
+            drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
+            yield
+        episodes = yield from ready_in_pieces(drawn, self.horizon, self.source, self.head)
+        return state, episodes
 
     def _draw(self) -> None:
-        self._state_before, self.block_episodes = self._next or self._drawn_block()
+        self._state_before, self.block_episodes = (self._next or _Pieces(self._block_pieces())).finish()
         self._next, self.used = None, 0
 
-    def prefetch(self) -> None:
-        """Draw the next block now if the current one is half handed out and none is drawn ahead: the same draws
-        in the same order, made at a moment that suits the caller (a sharded env's worker, between steps)."""
-        if self._next is None and self.block_episodes is not None and 2 * self.used >= self.block:
-            self._next = self._drawn_block()
+    def prefetch(self, more: Callable[[], bool] | None = None) -> None:
+        """Prepare the next block ahead while the current one is handed out, piece by piece (~0.4-1 ms each here)
+        for as long as more() is true (to the end when more is None), going on from where the last call stopped:
+        the same draws in the same order, made at moments that suit the caller. A sharded env's worker runs it
+        between steps with more() = no command waiting: drawn in one go, a block (~6 ms here, more with both
+        cores busy) delayed the next step ~1 step in 10, and the other worker and the caller waited with it."""
+        if self.block_episodes is None:
+            return
+        if self._next is None:
+            self._next = _Pieces(self._block_pieces())
+        self._next.advance(more)
 
     def take(self, n: int) -> list[ReadyEpisodes]:
         """The next n episodes, in chunks, one per block they come from."""

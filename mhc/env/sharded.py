@@ -74,9 +74,10 @@ def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, 
             except Exception as error:  # report, keep serving: the caller decides
                 conn.send((f"{type(error).__name__}: {error}", None))
                 continue
-            if command == "step":  # the caller is busy with the outputs: do what the next steps would wait for
+            if command == "step":  # the caller is busy with the outputs: do what the next steps would wait for,
+                # until the next command comes
                 try:
-                    env.prepare_ahead()
+                    env.prepare_ahead(more=lambda: not conn.poll())
                 except Exception as error:  # noqa: BLE001 (reported with the next reply, as a step's own errors are)
                     deferred = f"{type(error).__name__}: {error}"
     finally:

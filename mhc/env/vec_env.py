@@ -11,6 +11,7 @@ Directives are padded with their last frame so the lookahead never runs off the 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,6 +57,13 @@ class EnvConfig:
 # 0.78 envs with none ahead, 0.09 for 2.0 with 32 (envs that fall before they need it waste theirs); in interleaved
 # runs 16 ahead ran 1.6-2.0 % faster than none, 32 1.7 % faster than 16, 48 1.0 % faster than 32 (noise)
 TOP_UP_AHEAD = 32
+
+# Between a sharded env's steps (prepare_ahead) the workers top up only the envs that a step within this many steps
+# would need, a few at a time: all those within TOP_UP_AHEAD (the in-step batch) were ~23 envs, ~5 ms, a call at
+# N = 64 under random actions, most of them for episodes that fall before reading it, and a call that long delayed
+# the next step
+GAP_TOP_UP_AHEAD = 8
+GAP_TOP_UP_ENVS = 8
 
 STEP_FLOATS = ("tracking", "r_height", "r_orientation", "r_velocity", "r_joints", "energy", "torque_l1")
 STEP_FLAGS = ("fall", "timeout", "invalid", "fallen_start")
@@ -215,15 +223,20 @@ class HumanoidVecEnv:
         """(N,) bool: envs whose directive has frames still to write that a step within `steps` would read."""
         return (self.t + self.config.horizon + steps >= self.written) & (self.written < self.directive.shape[1])
 
-    def prepare_ahead(self) -> None:
-        """Work later steps would do, done now, with the same results: the next chunk of the directives a step
-        within TOP_UP_AHEAD / 2 would need (with those of every env due within TOP_UP_AHEAD, as a step batches
-        them), and the queue's next block of episodes. A sharded env's workers run it between steps, while the
-        caller copies their outputs and computes the next actions, instead of inside a step that the other workers
-        then wait for."""
-        if self._due_within(TOP_UP_AHEAD // 2).any():
-            self._write_ahead(torch.nonzero(self._due_within(TOP_UP_AHEAD)).squeeze(1))
-        self.queue.prefetch()
+    def prepare_ahead(self, more: Callable[[], bool] | None = None) -> None:
+        """Work later steps would do, done now in pieces, with the same results: the next chunk of the directives
+        that a step within GAP_TOP_UP_AHEAD would read (most urgent first, GAP_TOP_UP_ENVS envs a piece), then
+        pieces of the queue's next block of episodes, for as long as more() is true (checked before each piece;
+        all of it when more is None). A sharded env's workers run it between steps, while the caller copies their
+        outputs and computes the next actions, instead of inside a step that the other workers then wait for,
+        and stop when the next step comes."""
+        due = torch.nonzero(self._due_within(GAP_TOP_UP_AHEAD)).squeeze(1)
+        due = due[torch.argsort((self.written - self.t)[due], stable=True)]
+        for piece in due.split(GAP_TOP_UP_ENVS):
+            if more is not None and not more():
+                return
+            self._write_ahead(piece)
+        self.queue.prefetch(more)
 
     def _put_frames(self, rows, lo: int, frames: torch.Tensor, look: torch.Tensor, mask: torch.Tensor,
                     length: int) -> None:

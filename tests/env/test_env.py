@@ -3,6 +3,7 @@ determinism, and workers that agree with the in-process world."""
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import subprocess
@@ -191,7 +192,8 @@ def test_drawn_directives_are_written_a_chunk_ahead_and_equal_the_samplers_own(d
 
 def test_work_prepared_ahead_between_steps_leaves_every_output_as_it_was(deepmimic_dataset):
     """prepare_ahead (what a sharded env's workers run between steps) writes directive chunks and draws the next
-    block of episodes early; the steps' outputs stay those of an env that does it all inside its steps."""
+    block of episodes early, in pieces, stopping when more() is false (a worker: when the next step comes); the
+    steps' outputs stay those of an env that does it all inside its steps."""
     mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
     config = EnvConfig(episode_length=60, horizon=5, episode_block=2, head_frames=12, chunk_frames=16)
     generator = torch.Generator().manual_seed(2)
@@ -200,7 +202,7 @@ def test_work_prepared_ahead_between_steps_leaves_every_output_as_it_was(deepmim
     with plain, ahead:
         assert torch.equal(plain.reset(), ahead.reset())
         earlier, dones = 0, 0
-        for _ in range(60):
+        for step in range(60):
             action = torch.rand(4, 28, generator=generator) * 2 - 1
             got, expected = (dict(zip(("obs", "reward", "done", "info"), env.step(action), strict=True))
                              for env in (ahead, plain))  # fmt: skip
@@ -208,7 +210,8 @@ def test_work_prepared_ahead_between_steps_leaves_every_output_as_it_was(deepmim
                 assert torch.equal(got[name], expected[name]), name
             for name, value in expected["info"].items():
                 assert torch.equal(torch.as_tensor(got["info"][name]), torch.as_tensor(value)), name
-            ahead.prepare_ahead()
+            allowed = iter([True] * (step % 3))  # 0-2 pieces, or (None) all
+            ahead.prepare_ahead(None if step % 4 == 3 else functools.partial(next, allowed, False))
             earlier += int((ahead.written > plain.written).any())
             dones += int(expected["done"].sum())
         assert earlier > 0 and dones > 0  # it did write ahead, and episodes ended and restarted

@@ -11,7 +11,7 @@ import torch
 
 from mhc.augment import MPlus, build_pairs
 from mhc.env.episode_queue import EpisodeQueue
-from mhc.env.observations import look_block
+from mhc.env.observations import look_block, observation_of
 from mhc.episodes import EpisodeSampler, FixedEpisodes
 from mhc.sim.world import SimState, state_from_frames
 
@@ -98,3 +98,49 @@ def test_a_block_drawn_ahead_holds_the_next_episodes_and_a_snapshot_leaves_it_ou
     assert torch.equal(_directives(restored, restored.take(2)), expected)
     # the block drawn ahead is not in the snapshot: the source is where it is without drawing ahead
     assert restored.source.state_dict()["numpy"] == plain.source.state_dict()["numpy"]
+
+
+def _pieces(count: int):
+    """A more() that allows `count` pieces of work."""
+    allowed = iter([True] * count)
+    return lambda: next(allowed, False)
+
+
+def _handed_out(chunks: list) -> dict[str, torch.Tensor]:
+    """What a queue handed out, concatenated: the episodes' heads, look blocks, masks, first observations and
+    initial root positions."""
+    return {"directive": torch.cat([c.directive for c in chunks]), "look": torch.cat([c.look for c in chunks]),
+            "mask": torch.cat([c.episodes.mask for c in chunks]), "obs": torch.cat([c.obs for c in chunks]),
+            "root_pos": torch.from_numpy(np.concatenate([c.init_state.root_pos for c in chunks]))}  # fmt: skip
+
+
+def test_a_block_prepared_a_piece_at_a_time_between_takes_holds_the_samplers_next_episodes(deepmimic_dataset):
+    """prefetch(more) stops when more() is false (a sharded env's worker: when the next step comes) and goes on
+    from there on its next call; the queue still hands out the sampler's own episodes in order, heads written
+    in two pieces (20 episodes a block) as one call of the sampler writes them."""
+    queue, reference = EpisodeQueue(_sampler(deepmimic_dataset), 20, head=16), _sampler(deepmimic_dataset)
+    chunks = queue.take(1)
+    before = queue.source.state_dict()["numpy"]
+    queue.prefetch(more=_pieces(0))
+    assert queue.source.state_dict()["numpy"] == before  # told to stop at once: nothing drawn
+    blocks = [reference.sample(20) for _ in range(3)]
+    after_one_block = _sampler(deepmimic_dataset)
+    after_one_block.draw(20)
+    queue.prefetch(more=_pieces(1))  # one piece: 8 of the next block's 20 recipes
+    assert queue.source.state_dict()["numpy"] not in (before, after_one_block.state_dict()["numpy"],
+                                                       reference.state_dict()["numpy"])  # fmt: skip
+    for n in (3, 5, 2, 6, 4, 7, 9, 3):  # 40 episodes: into the third block
+        chunks += queue.take(n)
+        queue.prefetch(more=_pieces(n % 3))  # 0-2 pieces between takes
+    all_heads = torch.cat([b.directive[:, :16] for b in blocks])
+    got, heads = _handed_out(chunks), all_heads[:40]
+    masks = torch.cat([b.mask for b in blocks])[:40]
+    assert torch.equal(got["directive"], heads) and torch.equal(got["mask"], masks)
+    assert torch.equal(got["look"], look_block(heads, masks[:, None]))
+    assert torch.equal(got["obs"], observation_of(torch.cat([b.init for b in blocks])[:40], got["look"][:, 1:11]))
+    init = state_from_frames(torch.cat([b.init for b in blocks])[:40])
+    assert np.array_equal(got["root_pos"].numpy(), init.root_pos)
+    state = queue.state_dict()
+    restored = EpisodeQueue(_sampler(deepmimic_dataset, seed=99), 20, head=16)
+    restored.load_state_dict(state)
+    assert torch.equal(_handed_out(restored.take(12))["directive"], all_heads[40:52])
