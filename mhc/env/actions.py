@@ -17,6 +17,7 @@ import torch
 from mhc.humanoid import spec
 from mhc.kinematics import dof_to_joint_quat, joint_quat_to_dof
 from mhc.rotations import quat_conjugate, quat_mul
+from mhc.sim.world import pd_target_sources
 
 
 def dof_ranges() -> tuple[torch.Tensor, torch.Tensor]:
@@ -33,6 +34,7 @@ class ActionMap:
         if centre not in ("zero", "mid"):
             raise ValueError(f"action centre must be 'zero' or 'mid', got {centre!r}")
         self.lower, self.upper = dof_ranges()
+        self.sources = torch.tensor(pd_target_sources())
         if centre == "mid":
             self.mid, self.half = (self.upper + self.lower) / 2.0, (self.upper - self.lower) / 2.0
         else:
@@ -48,9 +50,13 @@ class ActionMap:
         """An action (N, 28) whose set points are dof_pos (clipped to the ranges)."""
         return ((dof_pos - self.mid) / self.half).clamp(-1.0, 1.0)
 
-    def to_joint_quat(self, action: torch.Tensor) -> torch.Tensor:
-        """Local joint rotation targets (N, J, 4) xyzw (fixed joints: identity)."""
-        return dof_to_joint_quat(self.to_dof(action))
+    def to_pd_targets(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Local joint rotation targets (N, J, 4) xyzw (fixed joints: identity), and the same set points as flat
+        PD targets (N, W) in mhc.sim.world.pd_target_sources's layout (ball joints' quaternions, hinges' DoF
+        values)."""
+        dof = self.to_dof(action)
+        joint_quat = dof_to_joint_quat(dof)
+        return joint_quat, torch.cat((joint_quat.flatten(-2), dof), dim=-1).index_select(-1, self.sources)
 
 
 def _per_dof(attribute: str) -> torch.Tensor:

@@ -146,7 +146,7 @@ class HumanoidVecEnv:
         # compiled (dynamic shapes) they took 0.41 ms a call of 3 episodes against 0.18 eager. The post-physics
         # kernel's wrapper is C++ (cpp_wrapper): its Python one allocated ~400 buffers a call, and it ran 1.63-1.78
         # ms a step at N = 64 against 1.44-1.49 (the action map gained nothing from it)
-        self._compiled = {"actions": torch.compile(self.actions.to_joint_quat, dynamic=False),
+        self._compiled = {"actions": torch.compile(self.actions.to_pd_targets, dynamic=False),
                           "after_physics": torch.compile(after_physics, dynamic=False, options={"cpp_wrapper": True})
                           } if config.compiled else {}  # fmt: skip
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
@@ -264,8 +264,8 @@ class HumanoidVecEnv:
         trained on), "final_obs" and "frames" (the observation and the frames before an auto-reset), the
         running "blowups" count."""
         action = action.detach().float().clamp(-1.0, 1.0)
-        target_quat = self._run("actions", self.actions.to_joint_quat, action)
-        self.pool.step(target_quat.double().numpy())
+        target_quat, targets = self._run("actions", self.actions.to_pd_targets, action)
+        self.pool.step(targets.double().numpy())
         self.t += 1
         if self._due_within(0).any():  # frames t..t+H are read: write those behind, and with them those that
             # would be within TOP_UP_AHEAD steps

@@ -14,18 +14,16 @@ import numpy as np
 
 from mhc.humanoid import spec
 from mhc.ipc import SharedArrays, spawn_worker, split_rows, stop_workers
-from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state
-
-_J, _D = spec.NUM_BODIES, spec.NUM_DOFS
+from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state, pd_target_sources
 
 
 def _buffer_shapes(n: int) -> dict[str, tuple[tuple[int, ...], type]]:
     shapes = {f"state_{f.name}": (getattr(empty_state(1), f.name).shape[1:], np.float64) for f in fields(SimState)}
     shapes = {k: ((n, *s), t) for k, (s, t) in shapes.items()}
     shapes.update({f"reset_{k[6:]}": v for k, v in shapes.items()})
-    shapes["targets"] = ((n, _J, 4), np.float64)
+    shapes["targets"] = ((n, len(pd_target_sources())), np.float64)
     shapes["reset_flag"] = ((n,), np.bool_)
-    shapes["contacts"] = ((n, _J), np.bool_)
+    shapes["contacts"] = ((n, spec.NUM_BODIES), np.bool_)
     return shapes
 
 
@@ -48,9 +46,9 @@ def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> 
         world.reset_many(which.tolist(), buffers.state("reset", rows), which)
         return world
     elif command == "step":
-        world.step(buffers.arrays["targets"][rows])
+        world.step_flat(buffers.arrays["targets"][rows])
     elif command == "limp":
-        world.step(None)
+        world.step_flat(None)
     elif command.startswith("save:"):
         world.save_snapshot(command[5:])
     elif command.startswith("restore:"):
@@ -132,12 +130,13 @@ class PhysicsPool:
             getattr(target, f.name)[env_ids] = getattr(state, f.name)
         self._run("reset")
 
-    def step(self, joint_targets: np.ndarray | None) -> None:
-        """One control step of every env toward targets (N, J, 4); None: no torques. Updates state, contacts."""
-        if joint_targets is None:
+    def step(self, targets: np.ndarray | None) -> None:
+        """One control step of every env toward flat targets (N, W) (mhc.sim.world.pd_target_sources); None: no
+        torques. Updates state, contacts."""
+        if targets is None:
             self._run("limp")
         else:
-            self.buffers.arrays["targets"][:] = joint_targets
+            self.buffers.arrays["targets"][:] = targets
             self._run("step")
 
     def snapshot_paths(self, prefix: str) -> list[str]:

@@ -8,6 +8,7 @@ All state goes in and out as numpy arrays (N, ...) so the env can batch the rest
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from functools import cache
 from itertools import chain
 from operator import itemgetter
 
@@ -78,6 +79,25 @@ class SimState:
 
 
 _first, _second = itemgetter(0), itemgetter(1)
+
+
+@cache
+def pd_target_sources() -> tuple[int, ...]:
+    """The layout of flat PD targets (W = 36 values a humanoid): the actuated joints in DoF order (PyBullet's
+    joint order), a ball joint's quaternion xyzw, a hinge's angle. Each value's source in
+    cat(joint_quat (J, 4) flattened, dof_pos (D,)): the env gathers all humanoids' targets from its action map's
+    outputs in one compiled kernel (a hinge's target is its DoF value, not the twist of its quaternion), instead of
+    converting quaternions in numpy (~0.15-0.35 ms a step at N = 64)."""
+    sources, body_values = [], spec.NUM_BODIES * 4
+    start = 0
+    for joint in spec.actuated_joints():
+        if joint.num_dofs == 3:
+            sources += [spec.body_index(joint.body) * 4 + k for k in range(4)]
+        else:
+            sources.append(body_values + start)
+        start += joint.num_dofs
+    return tuple(sources)
+
 
 HUMANOID_SPACING = 20.0  # m between humanoids in one world
 
@@ -185,7 +205,11 @@ class BulletWorld:
         """Advance one control step toward targets (N, J, 4) local quaternions; None = no torques (limp).
 
         PyBullet reports zero applied torque under stable PD, so the env estimates torques from the PD law."""
-        self.step_pd_targets(None if joint_targets is None else self.pd_targets_batch(joint_targets))
+        self.step_flat(None if joint_targets is None else self.flat_targets(joint_targets))
+
+    def step_flat(self, targets: np.ndarray | None) -> None:
+        """Advance one control step toward flat targets (N, W) (see pd_target_sources); None = no torques."""
+        self.step_pd_targets(None if targets is None else self.cut_targets(targets))
 
     def step_pd_targets(self, targets: list | None) -> None:
         """One control step toward per-humanoid PyBullet targets from `pd_targets`; None = no torques."""
@@ -221,9 +245,17 @@ class BulletWorld:
     def pd_targets_batch(self, joint_quat: np.ndarray) -> list[list[list[float]]]:
         """Every humanoid's PyBullet targets from local rotations (N, J, 4), converted in one vectorised pass
         (per-joint Python was ~1.3 ms a step at N = 64) and then cut into PyBullet's per-joint lists."""
+        return self.cut_targets(self.flat_targets(joint_quat))
+
+    def flat_targets(self, joint_quat: np.ndarray) -> np.ndarray:
+        """Flat targets (N, W) (see pd_target_sources) from local rotations (N, J, 4): hinges by their twist."""
         flat = np.empty((joint_quat.shape[0], self._position_width))
         flat[:, self._ball_cols] = joint_quat[:, self._ball_bodies]
         flat[:, self._hinge_cols] = hinge_angle(joint_quat[:, self._hinge_bodies])
+        return flat
+
+    def cut_targets(self, flat: np.ndarray) -> list[list[list[float]]]:
+        """Flat targets (N, W) cut into PyBullet's per-joint lists, per humanoid."""
         return [list(self._cut_targets(row)) for row in flat.tolist()]  # lists: resetJointStatesMultiDof segfaults
         # on a tuple of joints
 

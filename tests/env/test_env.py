@@ -32,7 +32,7 @@ from mhc.kinematics import dof_to_joint_quat
 from mhc.layout import LAYOUT
 from mhc.masks import preset_mask
 from mhc.rotations import heading_angle
-from mhc.sim.world import frames_from_state
+from mhc.sim.world import BulletWorld, frames_from_state
 from tests.conftest import REPO
 
 KNEE = list(spec.dof_names()).index("right_knee")
@@ -55,6 +55,20 @@ def test_actions_scale_to_the_joint_ranges(centre):
     dof = lower + (upper - lower) * torch.rand(5, 28)
     assert torch.allclose(actions.to_dof(actions.from_dof(dof)), dof, atol=1e-6)
     assert torch.allclose(actions.to_dof(torch.full((1, 28), 3.0)), upper[None])  # clipped, never past the range
+
+
+def test_flat_pd_targets_are_the_worlds_own_conversion_of_the_target_rotations():
+    """The action map's flat targets (gathered in pd_target_sources's layout, hinges from their DoF values) equal
+    what the world derives from the target rotations with the column map of its loaded PyBullet model (hinges by
+    their twist)."""
+    joint_quat, flat = ActionMap().to_pd_targets(torch.rand(6, 28, generator=torch.Generator().manual_seed(3)) * 2 - 1)
+    world = BulletWorld(1)
+    try:
+        expected = world.flat_targets(joint_quat.double().numpy())
+    finally:
+        world.close()
+    assert flat.shape == expected.shape == (6, 36)  # 8 ball joints of 4 values, 4 hinges of 1
+    np.testing.assert_allclose(flat.double().numpy(), expected, atol=2e-6)
 
 
 def test_torque_estimate_is_the_pd_law_by_hand():
