@@ -1,0 +1,134 @@
+"""This checkout's env against another commit's, measured in one process: the other commit's `mhc` package is
+imported under another name (mhc_before), and the two envs and the bare loop alternate in 0.5 s slices, so all
+three share the machine's moments. Separate bench_env runs here drift by 10 % and more, and the env / bare ratio
+itself moves with the machine's state (P = 1, N = 64: 0.78 one day, 0.84-0.92 another, for the same code), so a
+change to the env is measured this way.
+
+Both envs step uniform random actions with episodes from their own package's M+ sampler (the same seeds) over
+this checkout's embedded DeepMimic dataset. mode "in-process" (one HumanoidVecEnv of N envs, against one bare loop)
+or "sharded" (a ShardedVecEnv of 2 workers x N, against two bare loops side by side, per core). Prints the medians
+over the slices of this / before, this / bare and before / bare.
+usage: python benchmarks/bench_env_ab.py [--against REV] [--mode in-process|sharded] [--n 64] [--seconds 10]
+example: python benchmarks/bench_env_ab.py --against HEAD~2 --mode sharded   (~1.5 min)
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import io
+import re
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from bench_env import BareLoop, LoopWorkers, interleaved
+
+from mhc.episodes import shard_seeds
+from mhc.prepare import expand_inputs, prepare, resolve_manifest
+from mhc.sim.world import PhysicsConfig
+
+REPO = Path(__file__).resolve().parent.parent
+BEFORE = "mhc_before"
+MODULES = {"augment": "augment", "episodes": "episodes", "vec_env": "env.vec_env", "sharded": "env.sharded"}
+
+
+def export_package(rev: str, into: Path) -> None:
+    """The `mhc` package of commit `rev` written under `into` as BEFORE, its imports of itself renamed."""
+    archive = subprocess.run(
+        ["git", "-C", str(REPO), "archive", "--format=tar", rev, "mhc"], capture_output=True, check=False
+    )
+    if archive.returncode != 0:
+        sys.exit(f"bench_env_ab: git archive {rev}: {archive.stderr.decode().strip()}")
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(into, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))  # filter: 3.10.12+
+    (into / "mhc").rename(into / BEFORE)
+    for path in (into / BEFORE).rglob("*.py"):
+        text = re.sub(r"\b(from|import) mhc(?=[. ])", rf"\1 {BEFORE}", path.read_text())
+        path.write_text(text)
+
+
+class EnvSteps:
+    """An env (of either package) stepped with uniform random actions; run() as bench_env's loops."""
+
+    def __init__(self, env):
+        self.env, self.n = env, env.num_envs
+        self.generator = torch.Generator().manual_seed(0)
+        env.reset()
+        for _ in range(20):  # compiles the kernels outside the timed steps
+            self.step()
+
+    def step(self) -> None:
+        self.env.step(torch.rand(self.n, 28, generator=self.generator) * 2 - 1)
+
+    def run(self, seconds: float) -> tuple[int, float]:
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            self.step()
+            steps += 1
+        return steps * self.n, time.perf_counter() - start
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def load(package: str) -> dict:
+    """The modules of MODULES from a package ("mhc" or BEFORE)."""
+    return {name: importlib.import_module(f"{package}.{module}") for name, module in MODULES.items()}
+
+
+def build_env(package: dict, dataset, mode: str, n: int):
+    """mode's env from a package's modules (see load)."""
+    mplus = package["augment"].MPlus(dataset, package["augment"].build_pairs(dataset, 64))
+    for entry in range(len(mplus)):  # built on first use: build them all before any timing
+        mplus.get(entry)
+    samplers = [package["episodes"].EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
+    config = package["vec_env"].EnvConfig(compiled=True)
+    if mode == "sharded":
+        return package["sharded"].ShardedVecEnv(2 * n, samplers, config)
+    return package["vec_env"].HumanoidVecEnv(n, samplers[0], config)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--against", default="HEAD", help="the commit to compare with (default HEAD)")
+    parser.add_argument("--mode", default="in-process", choices=("in-process", "sharded"))
+    parser.add_argument("--n", type=int, default=64, help="envs (per worker when sharded)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="seconds of each, in 0.5 s slices")
+    args = parser.parse_args()
+    if args.n < 1:
+        parser.error(f"--n must be at least 1, got {args.n}")
+    torch.set_num_threads(1)
+    dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
+    with tempfile.TemporaryDirectory() as scratch:
+        export_package(args.against, Path(scratch))
+        sys.path.insert(0, scratch)  # spawned workers get this path too
+        workers = 2 if args.mode == "sharded" else 1
+        bare = (
+            LoopWorkers(BareLoop, (args.n, PhysicsConfig()), 2) if workers == 2 else BareLoop(args.n, PhysicsConfig())
+        )
+        loops = {"this": EnvSteps(build_env(load("mhc"), dataset, args.mode, args.n)),
+                 "before": EnvSteps(build_env(load(BEFORE), dataset, args.mode, args.n)), "bare": bare}  # fmt: skip
+        try:
+            rates = interleaved(loops, args.seconds)
+        finally:
+            for loop in loops.values():
+                loop.close()
+    ratio = lambda a, b: statistics.median(x / y for x, y in zip(rates[a], rates[b], strict=True))
+    per_core = {name: statistics.median(r) / workers for name, r in rates.items()}
+    print(f"{args.mode}, N = {args.n}{' per worker, 2 workers' if workers == 2 else ''}, against {args.against}; "
+          f"control steps/s per core: this {per_core['this']:.0f}, before {per_core['before']:.0f}, bare "
+          f"{per_core['bare']:.0f}")  # fmt: skip
+    print(
+        f"this / before {ratio('this', 'before'):.3f}, this / bare {ratio('this', 'bare'):.3f}, before / bare "
+        f"{ratio('before', 'bare'):.3f} (medians over {len(rates['bare'])} slices)"
+    )
+
+
+if __name__ == "__main__":
+    main()
