@@ -149,8 +149,9 @@ class EpisodeQueue:
         return state, episodes
 
     def _draw(self) -> None:
-        self._state_before, self.block_episodes = (self._next or _Pieces(self._block_pieces())).finish()
-        self._next, self.used = None, 0
+        pieces, self._next = self._next or _Pieces(self._block_pieces()), None  # a block that failed is dropped
+        self._state_before, self.block_episodes = pieces.finish()
+        self.used = 0
 
     def prefetch(self, more: Callable[[], bool] | None = None) -> None:
         """Prepare the next block ahead while the current one is handed out, piece by piece (~0.4-1 ms each here)
@@ -162,7 +163,11 @@ class EpisodeQueue:
             return
         if self._next is None:
             self._next = _Pieces(self._block_pieces())
-        self._next.advance(more)
+        try:
+            self._next.advance(more)
+        except Exception:
+            self._next = None  # a generator that raised is finished: the next take starts the block afresh
+            raise
 
     def take(self, n: int) -> list[ReadyEpisodes]:
         """The next n episodes, in chunks, one per block they come from."""

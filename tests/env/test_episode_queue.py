@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import fields
 
 import numpy as np
+import pytest
 import torch
 
 from mhc.augment import MPlus, build_pairs
@@ -144,3 +145,30 @@ def test_a_block_prepared_a_piece_at_a_time_between_takes_holds_the_samplers_nex
     restored = EpisodeQueue(_sampler(deepmimic_dataset, seed=99), 20, head=16)
     restored.load_state_dict(state)
     assert torch.equal(_handed_out(restored.take(12))["directive"], all_heads[40:52])
+
+
+class _FailsOnce(EpisodeSampler):
+    """A sampler whose first draw of heads fails (an unreadable source, say)."""
+
+    failed = False
+
+    def frames(self, recipes, lo, hi):
+        if not self.failed:
+            self.failed = True
+            raise OSError("frames unreadable")
+        return super().frames(recipes, lo, hi)
+
+
+def test_a_block_whose_preparation_failed_is_prepared_afresh(deepmimic_dataset):
+    """An error while a block is prepared ahead comes out of prefetch, and the queue does not keep the broken
+    block: the next take draws a whole new one."""
+    source = _FailsOnce(MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0)), 60, (20, 40),
+                        p_fallen=0.0, seed=4)  # fmt: skip
+    source.failed = True  # the first block is drawn whole
+    queue = EpisodeQueue(source, 4, head=16)
+    queue.take(4)
+    source.failed = False
+    with pytest.raises(OSError, match="frames unreadable"):
+        queue.prefetch()
+    (chunk,) = queue.take(2)
+    assert len(chunk) == 2 and chunk.directive.shape[:2] == (2, 16)
