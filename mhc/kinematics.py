@@ -27,7 +27,7 @@ from mhc.rotations import (
 
 
 @cache
-def _dof_slots() -> tuple[tuple[int, str, int], ...]:
+def dof_slots() -> tuple[tuple[int, str, int], ...]:
     """(body index, joint kind, first DoF index) for each actuated joint, in DoF order."""
     slots, start = [], 0
     for joint in spec.actuated_joints():
@@ -40,7 +40,7 @@ def _dof_slots() -> tuple[tuple[int, str, int], ...]:
 def dof_index_groups() -> tuple[list[int], list[list[int]], list[int], list[int]]:
     """(ball-joint bodies, their DoF index triples, hinge bodies, their DoF indices)."""
     ball_bodies, ball_dofs, hinge_bodies, hinge_dofs = [], [], [], []
-    for body, kind, start in _dof_slots():
+    for body, kind, start in dof_slots():
         if kind == "ball":
             ball_bodies.append(body)
             ball_dofs.append([start, start + 1, start + 2])

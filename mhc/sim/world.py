@@ -18,7 +18,7 @@ import pybullet_data
 import torch
 
 from mhc.humanoid import spec
-from mhc.kinematics import dof_to_joint_quat, joint_quat_to_dof
+from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
 from mhc.sim.humanoid import BulletHumanoid, hinge_angle
@@ -89,13 +89,8 @@ def pd_target_sources() -> tuple[int, ...]:
     outputs in one compiled kernel (a hinge's target is its DoF value, not the twist of its quaternion), instead of
     converting quaternions in numpy (~0.15-0.35 ms a step at N = 64)."""
     sources, body_values = [], spec.NUM_BODIES * 4
-    start = 0
-    for joint in spec.actuated_joints():
-        if joint.num_dofs == 3:
-            sources += [spec.body_index(joint.body) * 4 + k for k in range(4)]
-        else:
-            sources.append(body_values + start)
-        start += joint.num_dofs
+    for body, kind, start in dof_slots():
+        sources += [body * 4 + k for k in range(4)] if kind == "ball" else [body_values + start]
     return tuple(sources)
 
 
