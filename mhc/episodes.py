@@ -9,7 +9,7 @@ from the mask sampler and is fixed over the episode.
 from __future__ import annotations
 
 import math
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,13 +26,25 @@ _BLOCK = 16  # episodes turned per pass: ~2 MB of frames, which stays in cache (
 RECIPES_PER_PIECE = 8  # recipes drawn between two yields of draw_in_pieces: ~0.4 ms here
 
 
-def run_to_end(pieces: Generator):
-    """Run a generator of work pieces (one that yields between them) to its end; returns its return value."""
-    while True:
-        try:
-            next(pieces)
-        except StopIteration as end:
-            return end.value
+class Pieces:
+    """A generator of work pieces (one that yields between them, as draw_in_pieces and
+    mhc.env.episode_queue.ready_in_pieces do), run a few pieces at a time, and its return value once done."""
+
+    def __init__(self, pieces: Generator):
+        self.pieces, self.done, self.value = pieces, False, None
+
+    def advance(self, more: Callable[[], bool] | None = None) -> None:
+        """Run pieces while more() is true (checked before each; all of them when more is None) or until done."""
+        while not self.done and (more is None or more()):
+            try:
+                next(self.pieces)
+            except StopIteration as end:
+                self.done, self.value = True, end.value
+
+    def finish(self):
+        """Run the remaining pieces; returns the generator's return value."""
+        self.advance()
+        return self.value
 
 
 @dataclass
@@ -139,7 +151,7 @@ class EpisodeSampler:
     def draw(self, n: int) -> DrawnEpisodes:
         """n training episodes with their directives still to be written (`frames`): the same random draws, in
         the same order, as `sample(n)`, so a drawn episode's frames are those sample would have given."""
-        return run_to_end(self.draw_in_pieces(n))
+        return Pieces(self.draw_in_pieces(n)).finish()
 
     def draw_in_pieces(self, n: int) -> Generator[None, None, DrawnEpisodes]:
         """draw(n) as a generator that yields between pieces of its work (RECIPES_PER_PIECE recipes at a time, then

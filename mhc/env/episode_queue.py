@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import torch
 
 from mhc.env.observations import look_block, observation_of
-from mhc.episodes import DrawnEpisodes, EpisodeBatch, run_to_end
+from mhc.episodes import DrawnEpisodes, EpisodeBatch, Pieces
 from mhc.sim.world import SimState, state_from_frames
 
 HEAD_ROWS_PER_PIECE = 16  # episodes whose heads ready_in_pieces writes between two yields: ~0.9 ms here
@@ -66,7 +66,7 @@ def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: in
     (> horizon) frames written. A block's heads and first observations are made in one call: at ~3 episodes a call
     (the resets of one step) a third of the frames' and look blocks' cost, and most of the observations', was the
     call's own."""
-    return run_to_end(ready_in_pieces(episodes, horizon, source, head))
+    return Pieces(ready_in_pieces(episodes, horizon, source, head)).finish()
 
 
 def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source,
@@ -103,26 +103,6 @@ def draws_lazily(source) -> bool:
     return hasattr(source, "draw") and hasattr(source, "frames")
 
 
-class _Pieces:
-    """A generator of work pieces (see ready_in_pieces), run a few pieces at a time, and its result once done."""
-
-    def __init__(self, pieces: Generator):
-        self.pieces, self.done, self.value = pieces, False, None
-
-    def advance(self, more: Callable[[], bool] | None = None) -> None:
-        """Run pieces while more() is true (checked before each; all of them when more is None) or until done."""
-        while not self.done and (more is None or more()):
-            try:
-                next(self.pieces)
-            except StopIteration as end:
-                self.done, self.value = True, end.value
-
-    def finish(self):
-        """Run the remaining pieces; returns the generator's return value."""
-        self.advance()
-        return self.value
-
-
 class EpisodeQueue:
     """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time and made ready for an env of
     lookahead `horizon`, drawn ones with their first `head` frames written; `take(n)` hands out the next n."""
@@ -134,7 +114,7 @@ class EpisodeQueue:
         self.source, self.block, self.head, self.horizon = source, block, head, horizon
         self.block_episodes, self.used = None, 0
         self._state_before = None
-        self._next = None  # _Pieces of the next block (source state before it, block), drawn ahead by prefetch
+        self._next = None  # Pieces of the next block (source state before it, block), drawn ahead by prefetch
 
     def _block_pieces(self) -> Generator[None, None, tuple[dict | None, ReadyEpisodes]]:
         """Draw the next block and make it ready, yielding between pieces of the work; returns (the source's
@@ -149,7 +129,7 @@ class EpisodeQueue:
         return state, episodes
 
     def _draw(self) -> None:
-        pieces, self._next = self._next or _Pieces(self._block_pieces()), None  # a block that failed is dropped
+        pieces, self._next = self._next or Pieces(self._block_pieces()), None  # a block that failed is dropped
         self._state_before, self.block_episodes = pieces.finish()
         self.used = 0
 
@@ -162,7 +142,7 @@ class EpisodeQueue:
         if self.block_episodes is None:
             return
         if self._next is None:
-            self._next = _Pieces(self._block_pieces())
+            self._next = Pieces(self._block_pieces())
         try:
             self._next.advance(more)
         except Exception:
