@@ -162,15 +162,10 @@ class LoopWorkers:
 
 
 class EnvLoop:
-    """n * workers envs stepped with uniform random actions. mode "in-process" (workers=1), "physics"
-    (HumanoidVecEnv: PyBullet in the workers, env logic here) or "sharded" (whole envs in the workers, each with
-    its own sampler)."""
+    """An env (any with HumanoidVecEnv's reset and step) stepped with uniform random actions."""
 
-    def __init__(self, samplers: list, n: int, workers: int, config: EnvConfig, mode: str):
-        if mode == "sharded":
-            self.env = ShardedVecEnv(n * workers, samplers[:workers], config)
-        else:
-            self.env = HumanoidVecEnv(n * workers, samplers[0], config, workers=workers)
+    def __init__(self, env):
+        self.env = env
         self.env.reset()
         self.generator = torch.Generator().manual_seed(0)
         self.steps, self.dones = 0, 0
@@ -192,6 +187,14 @@ class EnvLoop:
 
     def close(self) -> None:
         self.env.close()
+
+
+def build_env(samplers: list, n: int, workers: int, config: EnvConfig, mode: str):
+    """n * workers envs: mode "in-process" (workers=1), "physics" (HumanoidVecEnv: PyBullet in the workers, env
+    logic here) or "sharded" (whole envs in the workers, each with its own sampler)."""
+    if mode == "sharded":
+        return ShardedVecEnv(n * workers, samplers[:workers], config)
+    return HumanoidVecEnv(n * workers, samplers[0], config, workers=workers)
 
 
 def interleaved(loops: dict, seconds: float, slice_seconds: float = 0.5,
@@ -252,7 +255,7 @@ def main() -> None:
         for n in args.sizes:
             bare_side = LoopWorkers(BareLoop, (n, physics), workers) if workers > 1 else bare[n]
             for mode in modes:
-                env = EnvLoop(samplers, n, workers, config, mode)
+                env = EnvLoop(build_env(samplers, n, workers, config, mode))
                 loops = {"env": env, "bare": bare_side, "deepmimic": side}
                 if workers > 1 and mode == modes[0]:
                     loops["bare alone"] = bare[n]

@@ -23,11 +23,10 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 from pathlib import Path
 
 import torch
-from bench_env import BareLoop, LoopWorkers, interleaved
+from bench_env import BareLoop, EnvLoop, LoopWorkers, interleaved
 
 from mhc.episodes import shard_seeds
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
@@ -51,30 +50,6 @@ def export_package(rev: str, into: Path) -> None:
     for path in (into / BEFORE).rglob("*.py"):
         text = re.sub(r"\b(from|import) mhc(?=[. ])", rf"\1 {BEFORE}", path.read_text())
         path.write_text(text)
-
-
-class EnvSteps:
-    """An env (of either package) stepped with uniform random actions; run() as bench_env's loops."""
-
-    def __init__(self, env):
-        self.env, self.n = env, env.num_envs
-        self.generator = torch.Generator().manual_seed(0)
-        env.reset()
-        for _ in range(20):  # compiles the kernels outside the timed steps
-            self.step()
-
-    def step(self) -> None:
-        self.env.step(torch.rand(self.n, 28, generator=self.generator) * 2 - 1)
-
-    def run(self, seconds: float) -> tuple[int, float]:
-        steps, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
-            self.step()
-            steps += 1
-        return steps * self.n, time.perf_counter() - start
-
-    def close(self) -> None:
-        self.env.close()
 
 
 def load(package: str) -> dict:
@@ -112,8 +87,8 @@ def main() -> None:
         bare = (
             LoopWorkers(BareLoop, (args.n, PhysicsConfig()), 2) if workers == 2 else BareLoop(args.n, PhysicsConfig())
         )
-        loops = {"this": EnvSteps(build_env(load("mhc"), dataset, args.mode, args.n)),
-                 "before": EnvSteps(build_env(load(BEFORE), dataset, args.mode, args.n)), "bare": bare}  # fmt: skip
+        loops = {"this": EnvLoop(build_env(load("mhc"), dataset, args.mode, args.n)),
+                 "before": EnvLoop(build_env(load(BEFORE), dataset, args.mode, args.n)), "bare": bare}  # fmt: skip
         try:
             rates = interleaved(loops, args.seconds)
         finally:
