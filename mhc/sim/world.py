@@ -180,21 +180,30 @@ class BulletWorld:
         """Put humanoids `indices` in rows `rows` of `state` (pose and velocities): the base frames and joint
         targets converted for all of them at once, then per humanoid every joint's position and velocity in one
         batched PyBullet reset."""
-        c, rows, indices = self.client, np.asarray(rows, dtype=np.int64), np.asarray(indices, dtype=np.int64)
+        self.apply_resets(self.reset_commands(indices, state, rows))
+
+    def reset_commands(self, indices, state: SimState, rows) -> list[tuple]:
+        """What reset_many sends PyBullet for each humanoid (its index, base position, orientation, linear and
+        angular velocity, joint positions and velocities), converted for all of them at once."""
+        rows, indices = np.asarray(rows, dtype=np.int64), np.asarray(indices, dtype=np.int64)
         quat = state.root_quat[rows]
         com = _rotate(quat, self.humanoids[0].base_com)  # PyBullet places the base, and gives its velocity, at the COM
         omega = state.root_ang_vel[rows]
         base_pos = (state.root_pos[rows] + self.offsets[indices] + com).tolist()
         base_vel = (state.root_lin_vel[rows] + _cross(omega, com)).tolist()
         targets = self.pd_targets_batch(state.joint_quat[rows])
-        velocities = state.dof_vel[rows].tolist()
-        for k, index in enumerate(indices.tolist()):
+        velocities = [[v[a:b] for a, b in self._velocity_slices] for v in state.dof_vel[rows].tolist()]
+        return list(zip(indices.tolist(), base_pos, quat.tolist(), base_vel, omega.tolist(), targets, velocities,
+                        strict=True))  # fmt: skip
+
+    def apply_resets(self, commands: list[tuple]) -> None:
+        """Send reset_commands' resets to PyBullet."""
+        c = self.client
+        for index, base_pos, quat, base_vel, omega, targets, velocities in commands:
             h = self.humanoids[index]
-            p.resetBasePositionAndOrientation(h.id, base_pos[k], quat[k].tolist(), physicsClientId=c)
-            p.resetBaseVelocity(h.id, base_vel[k], omega[k].tolist(), physicsClientId=c)
-            p.resetJointStatesMultiDof(h.id, self.joints, targets[k],
-                                       targetVelocities=[velocities[k][a:b] for a, b in self._velocity_slices],
-                                       physicsClientId=c)  # fmt: skip
+            p.resetBasePositionAndOrientation(h.id, base_pos, quat, physicsClientId=c)
+            p.resetBaseVelocity(h.id, base_vel, omega, physicsClientId=c)
+            p.resetJointStatesMultiDof(h.id, self.joints, targets, targetVelocities=velocities, physicsClientId=c)
 
     def step(self, joint_targets: np.ndarray | None) -> None:
         """Advance one control step toward targets (N, J, 4) local quaternions; None = no torques (limp).

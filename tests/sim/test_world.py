@@ -35,6 +35,29 @@ def test_reset_then_read_back_round_trips_every_channel(deepmimic_dataset):
         assert (LAYOUT.view(back, name) - LAYOUT.view(frames, name)).abs().max() < 1e-5, name
 
 
+def test_reset_commands_sent_later_put_the_humanoids_in_the_states_they_were_made_from(deepmimic_dataset):
+    """reset_commands converts resets for sending later (bench_env's replay of an env's PyBullet work): made, then
+    the state arrays overwritten, then sent, they put each humanoid in its row's state (read back within 1e-5, as
+    the round trip above) and leave the others where they were (fails if a velocity, a row or an index is lost,
+    or if the commands still read the arrays)."""
+    frames = deepmimic_dataset.get("humanoid3d_walk").frames[[3, 17, 30]]
+    state = state_from_frames(frames)
+    world = BulletWorld(4)
+    try:
+        commands = world.reset_commands([3, 0, 2], state, [0, 1, 2])
+        for array in (state.root_pos, state.root_lin_vel, state.root_ang_vel, state.dof_vel, state.joint_quat):
+            array[:] = 0.0
+        before = world.read_state().root_pos[1].copy()
+        world.apply_resets(commands)
+        back = world.read_state()
+    finally:
+        world.close()
+    got = frames_from_state(back)
+    for name in LAYOUT.names:
+        assert (LAYOUT.view(got[[3, 0, 2]], name) - LAYOUT.view(frames, name)).abs().max() < 1e-5, name
+    assert np.array_equal(back.root_pos[1], before)
+
+
 def _walk_open_loop(world: BulletWorld, motion, count: int) -> tuple[int, np.ndarray]:
     """Drive every humanoid with PD targets = the clip's next frame; steps until the first falls, and root paths."""
     targets = dof_to_joint_quat(motion.channel("dof_pos")).double().numpy()
