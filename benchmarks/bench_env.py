@@ -1,21 +1,28 @@
 """Env throughput vs the bare PyBullet loop, random actions, control steps/s per core.
 
-bare loop: N humanoids in one client, PD held at the zero pose; per control step stable PD + stepSimulation per
-substep and the raw state read (base pose and velocity, joint states, contacts), no env logic; timed once its
-humanoids have fallen and settled (2 s: while they fall it runs 5-10 % faster). env: the env's step with uniform
-random actions (observations, rewards, termination, auto-resets from the M+ sampler included); with P = 2 workers
-both ways of splitting it: "physics" (HumanoidVecEnv: the workers run PyBullet, the env logic runs here) and
-"sharded" (ShardedVecEnv: each worker runs a whole env of N with its own sampler).
+Two bare loops, each per control step stable PD + stepSimulation per substep and the raw state read (base pose
+and velocity, joint states, contacts) with no env logic:
+- replay (ReplayLoop, the reference for env / replay): the env's own PyBullet work replayed, its targets and its
+  resets, recorded from an env of N stepping the same random actions, so its humanoids go through the env's
+  physics states: upright starts, falls that end at their first touch of the ground;
+- settled (BareLoop, the reference of stops 1-18): N humanoids with PD held at the zero pose, timed once they
+  have fallen and lie still (2 s: while they fall it runs 5-10 % faster). Lying humanoids cost PyBullet more than
+  the env's: at N = 64 the env's physics took 0.87 of this loop's, at N = 16 0.59 (bench_env_parts.py), so env /
+  settled flatters the env.
+env: the env's step with uniform random actions (observations, rewards, termination, auto-resets from the M+
+sampler included); with P = 2 workers both ways of splitting it: "physics" (HumanoidVecEnv: the workers run
+PyBullet, the env logic runs here) and "sharded" (ShardedVecEnv: each worker runs a whole env of N with its own
+sampler).
 deepmimic: pybullet's own DeepMimic env (pybullet_envs.deep_mimic, walk clip, stable PD, uniform random actions
 in its bounds), stepped as its gym wrapper steps it (reward, action, physics substeps to 1/30 s, state, reset on
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
-Prints one row per (P workers, N envs per worker): the env, the bare loop and DeepMimic's env at 60 Hz run in
-turn in 0.5 s slices, so the three share the machine's moments (its speed drifts by 10 % and more within a run),
-and the ratios env / bare and env / DeepMimic are medians over the slices. With P = 2 the bare loop and
-DeepMimic's env run as P processes side by side too (per core: their steps over P), since processes sharing the
-cores slow each other; the first row of each N also runs one bare loop alone, and the last line gives how fast
-the P side by side ran per core against it. Then the bare loop with one PyBullet
-client per humanoid instead of all of a worker's humanoids in one client, interleaved the same way.
+Prints one row per (P workers, N envs per worker): the env, the two bare loops and DeepMimic's env at 60 Hz run
+in turn in 0.5 s slices, so they share the machine's moments (its speed drifts by 10 % and more within a run),
+and the ratios are medians over the slices. With P = 2 the reference loops run as P processes side by side too
+(per core: their steps over P), since processes sharing the cores slow each other; the first row of each N also
+runs one replay alone, and a line gives how fast the P side by side ran per core against it. Then the settled
+loop with one PyBullet client per humanoid instead of all of a worker's humanoids in one client, interleaved the
+same way.
 usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled] [--sizes 1 4 16 64]
        [--workers 1 2]
 example: python benchmarks/bench_env.py --compiled --sizes 64 --workers 1   (one row, ~1 min)
@@ -25,9 +32,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import pickle
 import statistics
 import sys
+import tempfile
 import time
+from dataclasses import replace
 
 import pybullet as p
 import torch
@@ -45,8 +55,69 @@ SETTLE_SECONDS = 2.0
 WARMUP_SECONDS = 0.1
 
 
+def raw_reads(world: BulletWorld) -> None:
+    """The state read with no conversions: what PyBullet gives of every humanoid's base, joints and contacts."""
+    c = world.client
+    for h in world.humanoids:
+        p.getBasePositionAndOrientation(h.id, physicsClientId=c)
+        p.getBaseVelocity(h.id, physicsClientId=c)
+        p.getJointStatesMultiDof(h.id, world.joints, physicsClientId=c)
+        p.getContactPoints(h.id, world.plane, physicsClientId=c)
+
+
+class ReplayLoop:
+    """The env's own PyBullet work with none of its logic. An in-process env of n envs (eager, episodes from
+    `source`, an episode source pickled with plain pickle: a copy, and one that reaches a spawned worker, whose
+    own pickling would pass its tensors as shared file descriptors) steps uniform random actions for RECORD_STEPS control steps, after WARM_STEPS to stagger its
+    episodes, while its world's commands are recorded: each step's PD targets, and the resets of the envs that
+    ended after it. A world of n humanoids restored from the env world's snapshot then replays them, each step with
+    the bare loop's raw reads, from the start again when they run out. Its humanoids go through the env's physics
+    states, where the settled BareLoop's lie still."""
+
+    def __init__(self, n: int, source: bytes, config: EnvConfig, record_steps: int = 300, warm_steps: int = 30):
+        self.n, self.next = n, 0
+        env = HumanoidVecEnv(n, pickle.loads(source), replace(config, compiled=False))
+        generator = torch.Generator().manual_seed(0)
+        env.reset()
+        for _ in range(warm_steps):
+            env.step(torch.rand(n, 28, generator=generator) * 2 - 1)
+        world, self.steps = env.pool.world, []
+        with tempfile.TemporaryDirectory() as scratch:
+            snapshot = f"{scratch}/start.bullet"
+            world.save_snapshot(snapshot)
+            step_flat, reset_many = world.step_flat, world.reset_many
+            world.step_flat = lambda targets: (self.steps.append((world.cut_targets(targets), [])), step_flat(targets))
+            world.reset_many = lambda indices, state, rows: (self.steps[-1][1].extend(
+                world.reset_commands(indices, state, rows)), reset_many(indices, state, rows))  # fmt: skip
+            for _ in range(record_steps):
+                env.step(torch.rand(n, 28, generator=generator) * 2 - 1)
+            env.close()
+            self.world = BulletWorld(n, config.physics)
+            self.world.restore_snapshot(snapshot)
+        self.start = p.saveState(physicsClientId=self.world.client)
+
+    def run(self, seconds: float) -> tuple[int, float]:
+        """Control steps (of all humanoids) and seconds taken, replaying for about `seconds`."""
+        steps, start, world = 0, time.perf_counter(), self.world
+        while time.perf_counter() - start < seconds:
+            if self.next == len(self.steps):
+                p.restoreState(self.start, physicsClientId=world.client)
+                self.next = 0
+            targets, resets = self.steps[self.next]
+            self.next += 1
+            world.step_pd_targets(targets)
+            raw_reads(world)
+            world.apply_resets(resets)
+            steps += 1
+        return steps * self.n, time.perf_counter() - start
+
+    def close(self) -> None:
+        self.world.close()
+
+
 class BareLoop:
-    """The bare loop of n humanoids, all in one client (clients=1) or one humanoid per client (clients=n)."""
+    """The settled bare loop of n humanoids, all in one client (clients=1) or one humanoid per client (clients=n):
+    PD held at the zero pose, timed once the humanoids have fallen and lie still."""
 
     def __init__(self, n: int, physics: PhysicsConfig, clients: int = 1):
         self.n = n
@@ -67,11 +138,7 @@ class BareLoop:
         while time.perf_counter() - start < seconds:
             for world, world_targets in zip(self.worlds, self.targets, strict=True):
                 world.step_pd_targets(world_targets)
-                for h in world.humanoids:
-                    p.getBasePositionAndOrientation(h.id, physicsClientId=world.client)
-                    p.getBaseVelocity(h.id, physicsClientId=world.client)
-                    p.getJointStatesMultiDof(h.id, world.joints, physicsClientId=world.client)
-                    p.getContactPoints(h.id, world.plane, physicsClientId=world.client)
+                raw_reads(world)
             steps += 1
         return steps * self.n, time.perf_counter() - start
 
@@ -127,7 +194,11 @@ class DeepMimicLoop:
 
 def _loop_worker(conn, loop_class, args: tuple) -> None:
     """One loop_class(*args) in this process: runs it for the seconds it is sent, answers (steps, seconds)."""
-    loop = loop_class(*args)
+    try:
+        loop = loop_class(*args)
+    except Exception as error:  # noqa: BLE001 (the worker's output goes nowhere: reported through the pipe)
+        conn.send(f"{loop_class.__name__} failed in its worker: {type(error).__name__}: {error}")
+        return
     conn.send(None)
     try:
         while (seconds := conn.recv()) is not None:
@@ -147,8 +218,10 @@ class LoopWorkers:
             proc, conn = spawn_worker(_loop_worker, loop_class, args)
             self.procs.append(proc)
             self.conns.append(conn)
-        for conn in self.conns:
-            conn.recv()
+        failed = [error for error in (conn.recv() for conn in self.conns) if error is not None]
+        if failed:
+            self.close()
+            raise RuntimeError(failed[0])
 
     def run(self, seconds: float) -> tuple[int, float]:
         start = time.perf_counter()
@@ -236,45 +309,52 @@ def main() -> None:
     physics = PhysicsConfig(actuator=args.actuator)
     config = EnvConfig(compiled=args.compiled, physics=physics)
     deepmimic, bare = DeepMimicLoop(1.0 / 60.0), {n: BareLoop(n, physics) for n in args.sizes}
+    recorded = pickle.dumps(samplers[0])  # the replays' episode source
+    replay = {n: ReplayLoop(n, recorded, config) for n in args.sizes}
     deepmimic_240 = DeepMimicLoop(1.0 / 240.0)
     steps, elapsed = deepmimic_240.run(args.seconds)
     deepmimic_240.close()
     print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}, "
-          f"post-physics {'compiled' if args.compiled else 'eager'}; each row interleaves the env, the bare loop and "
-          f"DeepMimic's env at 60 Hz in 0.5 s slices ({args.seconds:g} s of each), ratios are medians over the slices")
+          f"post-physics {'compiled' if args.compiled else 'eager'}; each row interleaves the env, the replay of its "
+          f"PyBullet work, the settled bare loop and DeepMimic's env at 60 Hz in 0.5 s slices ({args.seconds:g} s of "
+          f"each), ratios are medians over the slices")  # fmt: skip
     print(f"pybullet's DeepMimic env at its default 240 Hz: {steps / elapsed:.0f} control steps/s")
-    print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'bare /s/core':>13} {'env /s/core':>12} {'env/bare':>9} "
-          f"{'DeepMimic /s/core':>18} {'env/DeepMimic':>14} {'resets/step':>12}")  # fmt: skip
+    print(f"{'P':>2} {'N/worker':>8} {'env mode':>10} {'env /s/core':>12} {'replay /s/core':>15} {'env/replay':>11} "
+          f"{'settled /s/core':>16} {'env/settled':>12} {'DeepMimic /s/core':>18} {'env/DeepMimic':>14} "
+          f"{'resets/step':>12}")  # fmt: skip
     median = statistics.median
     scaling = {}
     for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
         if workers not in args.workers:
             continue
-        # P > 1: P bare loops and P DeepMimic envs side by side, each in its own process, as the env's workers run
+        # P > 1: P copies of each reference loop side by side, each in its own process, as the env's workers run
         side = LoopWorkers(DeepMimicLoop, (1.0 / 60.0,), workers) if workers > 1 else deepmimic
         for n in args.sizes:
+            replay_side = LoopWorkers(ReplayLoop, (n, recorded, config), workers) if workers > 1 else replay[n]
             bare_side = LoopWorkers(BareLoop, (n, physics), workers) if workers > 1 else bare[n]
             for mode in modes:
                 env = EnvLoop(build_env(samplers, n, workers, config, mode))
-                loops = {"env": env, "bare": bare_side, "deepmimic": side}
+                loops = {"env": env, "replay": replay_side, "bare": bare_side, "deepmimic": side}
                 if workers > 1 and mode == modes[0]:
-                    loops["bare alone"] = bare[n]
+                    loops["replay alone"] = replay[n]
                 rates = interleaved(loops, args.seconds)
                 env.close()
-                per_core = {name: [rate / (1 if name == "bare alone" else workers) for rate in r]
+                per_core = {name: [rate / (1 if name == "replay alone" else workers) for rate in r]
                             for name, r in rates.items()}  # fmt: skip
-                if "bare alone" in per_core:
-                    scaling[(workers, n)] = _ratio(per_core, "bare", "bare alone")
-                print(f"{workers:>2} {n:>8} {mode:>10} {median(per_core['bare']):>13.0f} "
-                      f"{median(per_core['env']):>12.0f} {_ratio(per_core, 'env', 'bare'):>9.2f} "
+                if "replay alone" in per_core:
+                    scaling[(workers, n)] = _ratio(per_core, "replay", "replay alone")
+                print(f"{workers:>2} {n:>8} {mode:>10} {median(per_core['env']):>12.0f} "
+                      f"{median(per_core['replay']):>15.0f} {_ratio(per_core, 'env', 'replay'):>11.2f} "
+                      f"{median(per_core['bare']):>16.0f} {_ratio(per_core, 'env', 'bare'):>12.2f} "
                       f"{median(per_core['deepmimic']):>18.0f} {_ratio(per_core, 'env', 'deepmimic'):>14.2f} "
                       f"{env.dones / max(1, env.steps):>12.3f}")  # fmt: skip
             if workers > 1:
+                replay_side.close()
                 bare_side.close()
         if workers > 1:
             side.close()
     if scaling:
-        print("bare loops side by side, per core against one alone: "
+        print("replays side by side, per core against one alone: "
               + ", ".join(f"P={w} N={n} {r:.2f}" for (w, n), r in scaling.items()))  # fmt: skip
     own = {}
     for n in (n for n in args.sizes if n > 1):
@@ -282,9 +362,9 @@ def main() -> None:
         rates = interleaved({"own": loop, "bare": bare[n]}, args.seconds)
         loop.close()
         own[n] = (median(rates["own"]), median(o / b for o, b in zip(rates["own"], rates["bare"], strict=True)))
-    print("bare loop, one client per humanoid instead of one per worker, steps/s: "
+    print("settled loop, one client per humanoid instead of one per worker, steps/s: "
           + ", ".join(f"N={n} {rate:.0f} ({ratio:.2f}x)" for n, (rate, ratio) in own.items()))  # fmt: skip
-    for loop in (deepmimic, *bare.values()):
+    for loop in (deepmimic, *bare.values(), *replay.values()):
         loop.close()
 
 

@@ -1,8 +1,10 @@
 """This checkout's env against another commit's, measured in one process: the other commit's `mhc` package is
 imported under another name (mhc_before), and the two envs and the bare loop alternate in 0.5 s slices, so all
-three share the machine's moments. Separate bench_env runs here drift by 10 % and more, and the env / bare ratio
-itself moves with the machine's state (P = 1, N = 64: 0.78 one day, 0.84-0.92 another, for the same code), so a
-change to the env is measured this way.
+three share the machine's moments. The bare loop is bench_env.ReplayLoop, this checkout's env's PyBullet work
+replayed with no env logic (stops 17 and 18 measured against the settled bench_env.BareLoop, which flatters the
+env). Separate bench_env runs here drift by 10 % and more, and the env / bare ratio itself moves with the
+machine's state (P = 1, N = 64 against the settled loop: 0.78 one day, 0.84-0.92 another, for the same code), so
+a change to the env is measured this way.
 
 Both envs step uniform random actions with episodes from their own package's M+ sampler (the same seeds) over
 this checkout's embedded DeepMimic dataset. mode "in-process" (one HumanoidVecEnv of N envs, against one bare loop)
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import io
+import pickle
 import re
 import statistics
 import subprocess
@@ -26,11 +29,12 @@ import tempfile
 from pathlib import Path
 
 import torch
-from bench_env import BareLoop, EnvLoop, LoopWorkers, interleaved
+from bench_env import EnvLoop, LoopWorkers, ReplayLoop, interleaved
 
-from mhc.episodes import shard_seeds
+from mhc.augment import MPlus, build_pairs
+from mhc.env.vec_env import EnvConfig
+from mhc.episodes import EpisodeSampler, shard_seeds
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
-from mhc.sim.world import PhysicsConfig
 
 REPO = Path(__file__).resolve().parent.parent
 BEFORE = "mhc_before"
@@ -84,9 +88,9 @@ def main() -> None:
         export_package(args.against, Path(scratch))
         sys.path.insert(0, scratch)  # spawned workers get this path too
         workers = 2 if args.mode == "sharded" else 1
-        bare = (
-            LoopWorkers(BareLoop, (args.n, PhysicsConfig()), 2) if workers == 2 else BareLoop(args.n, PhysicsConfig())
-        )
+        mplus = MPlus(dataset, build_pairs(dataset, 64))
+        replay = (args.n, pickle.dumps(EpisodeSampler(mplus, p_fallen=0.0, seed=0)), EnvConfig())
+        bare = LoopWorkers(ReplayLoop, replay, 2) if workers == 2 else ReplayLoop(*replay)
         loops = {"this": EnvLoop(build_env(load("mhc"), dataset, args.mode, args.n)),
                  "before": EnvLoop(build_env(load(BEFORE), dataset, args.mode, args.n)), "bare": bare}  # fmt: skip
         try:
