@@ -1,0 +1,158 @@
+"""Where the env's step time goes, and how much of it is refilling caches after the physics.
+
+Steps one in-process env of N envs (compiled kernels) with uniform random actions and times, inside each step,
+the physics (stable PD and the substeps) and each part after it that can run twice without changing anything:
+the state read, the contact read, the action kernel and the post-physics kernel (FK, rewards, falls,
+observations). Each of those parts then runs again at once on the same inputs, with warm caches. Also the resets
+(the next episodes started in the envs that ended, their blocks drawn and made ready when due) and the directive
+top-ups (the next frames of running episodes); "rest" is the step's time outside all of them. The two bare loops
+of bench_env.py, the replay of the env's PyBullet work and the settled loop, are split the same way into their
+physics and the rest (raw reads; the replay's resets too).
+
+On this machine (2 cores, L2 2 MiB a core) a physics step of 64 humanoids leaves the env's code and data out of
+the caches, so the first run of each part after it is slower than a warm one: the ratio column. The last lines
+compare the physics: the settled loop's humanoids lie where they fell, the env's never lie (a fall ends the
+episode), and the replay's go through the env's states.
+usage: python benchmarks/bench_env_parts.py [--n 64] [--seconds 3] [--rounds 3]
+example: python benchmarks/bench_env_parts.py --n 16   (~1 min)
+"""
+
+from __future__ import annotations
+
+import argparse
+import pickle
+import statistics
+import time
+from collections import Counter
+
+import torch
+from bench_env import BareLoop, EnvLoop, ReplayLoop
+
+from mhc.augment import MPlus, build_pairs
+from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
+from mhc.episodes import EpisodeSampler
+from mhc.prepare import expand_inputs, prepare, resolve_manifest
+
+PHYSICS = "physics (PD + substeps)"
+TWICE = ("state read", "contact read", "action kernel", "post-physics kernel")
+ONCE = ("resets", "top-ups")
+
+
+class PartTimer:
+    """Seconds spent in each part (first run in the step, and the run again at once) since the last reset."""
+
+    def __init__(self):
+        self.first, self.again = Counter(), Counter()
+
+    def once(self, name: str, function):
+        """function, timed as part `name`."""
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            result = function(*args, **kwargs)
+            self.first[name] += time.perf_counter() - start
+            return result
+
+        return timed
+
+    def twice(self, name: str, function):
+        """function, timed as part `name`, then run and timed again on the same arguments."""
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            result = function(*args, **kwargs)
+            middle = time.perf_counter()
+            function(*args, **kwargs)
+            self.first[name] += middle - start
+            self.again[name] += time.perf_counter() - middle
+            return result
+
+        return timed
+
+    def reset(self) -> None:
+        self.first.clear()
+        self.again.clear()
+
+
+def instrument(env: HumanoidVecEnv, timer: PartTimer) -> None:
+    """Wrap the env's physics, reads and kernels in timers (instance attributes, so nothing else changes)."""
+    world = env.pool.world
+    world.step_pd_targets = timer.once(PHYSICS, world.step_pd_targets)
+    world.read_state = timer.twice("state read", world.read_state)
+    world.ground_contacts = timer.twice("contact read", world.ground_contacts)
+    env._start_next = timer.once("resets", env._start_next)
+    env._write_ahead = timer.once("top-ups", env._write_ahead)
+    run = env._run
+    names = {"actions": "action kernel", "after_physics": "post-physics kernel"}
+    env._run = lambda name, kernel, *args: timer.twice(names[name], run)(name, kernel, *args)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--n", type=int, default=64, help="envs")
+    parser.add_argument("--seconds", type=float, default=3.0, help="seconds of stepping a round")
+    parser.add_argument("--rounds", type=int, default=3)
+    args = parser.parse_args()
+    if args.n < 1:
+        parser.error(f"--n must be at least 1, got {args.n}")
+    torch.set_num_threads(1)
+    dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
+    mplus = MPlus(dataset, build_pairs(dataset, 64))
+    for entry in range(len(mplus)):  # M+ entries are built on first use: build them all before any timing
+        mplus.get(entry)
+    env = HumanoidVecEnv(args.n, EpisodeSampler(mplus, p_fallen=0.0, seed=0), EnvConfig(compiled=True))
+    loop = EnvLoop(env)  # compiles the kernels
+    timer = PartTimer()
+    instrument(env, timer)
+    sampler = EpisodeSampler(mplus, p_fallen=0.0, seed=0)
+    references = {
+        "replay": ReplayLoop(args.n, pickle.dumps(sampler), env.config),
+        "settled": BareLoop(args.n, env.config.physics),
+    }
+    reference_timers = {name: PartTimer() for name in references}
+    for name, reference in references.items():
+        world = reference.world if name == "replay" else reference.worlds[0]
+        world.step_pd_targets = reference_timers[name].once(PHYSICS, world.step_pd_targets)
+    rows: dict[str, list[float]] = {}
+    for _ in range(args.rounds):
+        timer.reset()
+        env_steps, env_seconds = loop.run(args.seconds)
+        steps = env_steps // args.n
+        ms = lambda seconds, count: 1e3 * seconds / count
+        in_parts = sum(timer.first.values()) + sum(timer.again.values())
+        figures = {f"{name} first": ms(timer.first[name], steps) for name in (PHYSICS, *TWICE, *ONCE)}
+        figures.update({f"{name} again": ms(timer.again[name], steps) for name in TWICE})
+        figures["rest"] = ms(env_seconds - in_parts, steps)
+        figures["step"] = ms(env_seconds - sum(timer.again.values()), steps)
+        for name, reference in references.items():
+            reference_timers[name].reset()
+            reference_steps, reference_seconds = reference.run(args.seconds)
+            reference_steps //= args.n
+            figures[f"{name} physics"] = ms(reference_timers[name].first[PHYSICS], reference_steps)
+            figures[f"{name} step"] = ms(reference_seconds, reference_steps)
+        for name, value in figures.items():
+            rows.setdefault(name, []).append(value)
+    env.close()
+    for reference in references.values():
+        reference.close()
+    median = {name: statistics.median(values) for name, values in rows.items()}
+    print(f"N = {args.n}, in-process, compiled kernels, random actions; ms a control step, medians of {args.rounds} "
+          f"rounds of {args.seconds:g} s (the env's step without the repeated runs)")  # fmt: skip
+    print(f"{'part':<26} {'in the step':>12} {'again at once':>14} {'ratio':>6}")
+    print(f"{PHYSICS:<26} {median[f'{PHYSICS} first']:>12.2f}")
+    for name in TWICE:
+        first, again = median[f"{name} first"], median[f"{name} again"]
+        print(f"{name:<26} {first:>12.2f} {again:>14.2f} {first / again:>6.2f}")
+    for name in ONCE:
+        print(f"{name:<26} {median[f'{name} first']:>12.2f}")
+    print(f"{'rest (Python between)':<26} {median['rest']:>12.2f}")
+    print(f"{'step':<26} {median['step']:>12.2f}")
+    for name in references:
+        physics, reference_step = median[f"{name} physics"], median[f"{name} step"]
+        print(f"{name} loop: physics {physics:.2f}, the rest {reference_step - physics:.2f}, step {reference_step:.2f}; "
+              f"env / {name}: step time {median['step'] / reference_step:.2f}, physics "
+              f"{median[f'{PHYSICS} first'] / physics:.2f}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
