@@ -58,10 +58,15 @@ def _train_until_sigterm(run) -> int:
 def test_sigterm_checkpoints_and_resume_continues_bit_for_bit(tmp_path):
     interrupted, straight = tmp_path / "interrupted", tmp_path / "straight"
     assert _train_until_sigterm(interrupted) == 143
-    stopped_at = torch.load(interrupted / "checkpoint.pt", weights_only=True)["samples"]
-    target = stopped_at + 3 * 256  # three more smoke iterations
-    mhc("train", "--out", str(interrupted), "--resume", "--max-samples", str(target))
-    mhc("train", "--config", SMOKE, "--out", str(straight), "--max-samples", str(target))
+    stopped = torch.load(interrupted / "checkpoint.pt", weights_only=True)
+    target = stopped["samples"] + 3 * 256  # three more smoke iterations
+    # a checkpoint rebuilds the physics worlds from their snapshot (HumanoidVecEnv.state_dict: a continuing run and a
+    # resumed one then step alike, a run that did not checkpoint there does not), so both runs checkpoint every as
+    # many iterations as the interrupted one ran: against the smoke config's every 4, this failed when a busy
+    # machine delayed the signal past iteration 4
+    every = str(stopped["iteration"])
+    mhc("train", "--out", str(interrupted), "--resume", "--max-samples", str(target), "--checkpoint-every", every)
+    mhc("train", "--config", SMOKE, "--out", str(straight), "--max-samples", str(target), "--checkpoint-every", every)
     a, b = (torch.load(r / "checkpoint.pt", weights_only=True) for r in (interrupted, straight))
     assert a["samples"] == b["samples"] == target
     for key in a["controller"]:
