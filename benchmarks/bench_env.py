@@ -65,30 +65,42 @@ def raw_reads(world: BulletWorld) -> None:
         p.getContactPoints(h.id, world.plane, physicsClientId=c)
 
 
+def record_commands(world: BulletWorld, steps: list) -> None:
+    """From now on, each control step of `world` appends (its PD targets as PyBullet takes them, []) to `steps`,
+    and each reset after it adds its PyBullet commands to that list (the world's methods wrapped on this instance)."""
+    step_flat, reset_many = world.step_flat, world.reset_many
+
+    def recorded_step(targets):
+        steps.append((world.cut_targets(targets), []))
+        step_flat(targets)
+
+    def recorded_reset(indices, state, rows):
+        steps[-1][1].extend(world.reset_commands(indices, state, rows))
+        reset_many(indices, state, rows)
+
+    world.step_flat, world.reset_many = recorded_step, recorded_reset
+
+
 class ReplayLoop:
-    """The env's own PyBullet work with none of its logic. An in-process env of n envs (eager, episodes from
-    `source`, an episode source pickled with plain pickle: a copy, and one that reaches a spawned worker, whose
-    own pickling would pass its tensors as shared file descriptors) steps uniform random actions for RECORD_STEPS control steps, after WARM_STEPS to stagger its
-    episodes, while its world's commands are recorded: each step's PD targets, and the resets of the envs that
-    ended after it. A world of n humanoids restored from the env world's snapshot then replays them, each step with
-    the bare loop's raw reads, from the start again when they run out. Its humanoids go through the env's physics
-    states, where the settled BareLoop's lie still."""
+    """The env's own PyBullet work with none of its logic. An in-process env of n envs (eager; episodes from
+    `source`, an episode source pickled with plain pickle: a copy, and one that reaches a spawned worker, whose own
+    pickling would pass its tensors as shared file descriptors) steps uniform random actions for record_steps
+    control steps, after warm_steps that stagger its episodes, while its world's commands are recorded: each step's
+    PD targets, and the resets of the envs that ended after it. A world of n humanoids restored from the env
+    world's snapshot then replays them, each step with the bare loop's raw reads, from the start again when they
+    run out. Its humanoids go through the env's physics states, where the settled BareLoop's lie still."""
 
     def __init__(self, n: int, source: bytes, config: EnvConfig, record_steps: int = 300, warm_steps: int = 30):
-        self.n, self.next = n, 0
+        self.n, self.next, self.steps = n, 0, []
         env = HumanoidVecEnv(n, pickle.loads(source), replace(config, compiled=False))
         generator = torch.Generator().manual_seed(0)
         env.reset()
         for _ in range(warm_steps):
             env.step(torch.rand(n, 28, generator=generator) * 2 - 1)
-        world, self.steps = env.pool.world, []
         with tempfile.TemporaryDirectory() as scratch:
             snapshot = f"{scratch}/start.bullet"
-            world.save_snapshot(snapshot)
-            step_flat, reset_many = world.step_flat, world.reset_many
-            world.step_flat = lambda targets: (self.steps.append((world.cut_targets(targets), [])), step_flat(targets))
-            world.reset_many = lambda indices, state, rows: (self.steps[-1][1].extend(
-                world.reset_commands(indices, state, rows)), reset_many(indices, state, rows))  # fmt: skip
+            env.pool.world.save_snapshot(snapshot)
+            record_commands(env.pool.world, self.steps)
             for _ in range(record_steps):
                 env.step(torch.rand(n, 28, generator=generator) * 2 - 1)
             env.close()
