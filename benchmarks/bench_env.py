@@ -55,6 +55,16 @@ SETTLE_SECONDS = 2.0
 WARMUP_SECONDS = 0.1
 
 
+def embedded_mplus() -> MPlus:
+    """M+ of the embedded DeepMimic dataset with every entry built: entries are built on first use, and a benchmark
+    builds them all before any timing."""
+    dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
+    mplus = MPlus(dataset, build_pairs(dataset, 64))
+    for entry in range(len(mplus)):
+        mplus.get(entry)
+    return mplus
+
+
 def raw_reads(world: BulletWorld) -> None:
     """The state read with no conversions: what PyBullet gives of every humanoid's base, joints and contacts."""
     c = world.client
@@ -313,10 +323,7 @@ def main() -> None:
     if min(args.sizes) < 1:
         parser.error(f"--sizes must be at least 1 env per worker, got {min(args.sizes)}")
     torch.set_num_threads(1)
-    dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
-    mplus = MPlus(dataset, build_pairs(dataset, 64))
-    for entry in range(len(mplus)):  # M+ entries are built on first use: build them all before any timing
-        mplus.get(entry)
+    mplus = embedded_mplus()
     samplers = [EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
     physics = PhysicsConfig(actuator=args.actuator)
     config = EnvConfig(compiled=args.compiled, physics=physics)

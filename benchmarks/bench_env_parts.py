@@ -26,12 +26,10 @@ import time
 from collections import Counter
 
 import torch
-from bench_env import BareLoop, EnvLoop, ReplayLoop
+from bench_env import BareLoop, EnvLoop, ReplayLoop, embedded_mplus
 
-from mhc.augment import MPlus, build_pairs
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler
-from mhc.prepare import expand_inputs, prepare, resolve_manifest
 
 PHYSICS = "physics (PD + substeps)"
 TWICE = ("state read", "contact read", "action kernel", "post-physics kernel")
@@ -96,10 +94,7 @@ def main() -> None:
     if args.n < 1:
         parser.error(f"--n must be at least 1, got {args.n}")
     torch.set_num_threads(1)
-    dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
-    mplus = MPlus(dataset, build_pairs(dataset, 64))
-    for entry in range(len(mplus)):  # M+ entries are built on first use: build them all before any timing
-        mplus.get(entry)
+    mplus = embedded_mplus()
     env = HumanoidVecEnv(args.n, EpisodeSampler(mplus, p_fallen=0.0, seed=0), EnvConfig(compiled=True))
     loop = EnvLoop(env)  # compiles the kernels
     timer = PartTimer()
