@@ -1,7 +1,7 @@
 """Where the env's step time goes, and how much of it is refilling caches after the physics.
 
 Steps one in-process env of N envs (compiled kernels) with uniform random actions and times, inside each step,
-the physics (stable PD and the substeps) and each part after it that can run twice without changing anything:
+the physics (stable PD and the substeps; the stable PD sends also on their own) and each part after it that can run twice without changing anything:
 the state read, the contact read, the action kernel and the post-physics kernel (FK, rewards, falls,
 observations). Each of those parts then runs again at once on the same inputs, with warm caches. Also the resets
 (the next episodes started in the envs that ended, their blocks drawn and made ready when due) and the directive
@@ -32,6 +32,7 @@ from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler
 
 PHYSICS = "physics (PD + substeps)"
+STABLE_PD = "  of which stable PD sends"
 TWICE = ("state read", "contact read", "action kernel", "post-physics kernel")
 ONCE = ("resets", "top-ups")
 
@@ -72,10 +73,16 @@ class PartTimer:
         self.again.clear()
 
 
+def time_physics(world, timer: PartTimer) -> None:
+    """Wrap a world's physics step, and the stable PD sends inside it, in timers."""
+    world.step_pd_targets = timer.once(PHYSICS, world.step_pd_targets)
+    world._send_stable_pd = timer.once(STABLE_PD, world._send_stable_pd)
+
+
 def instrument(env: HumanoidVecEnv, timer: PartTimer) -> None:
     """Wrap the env's physics, reads and kernels in timers (instance attributes, so nothing else changes)."""
     world = env.pool.world
-    world.step_pd_targets = timer.once(PHYSICS, world.step_pd_targets)
+    time_physics(world, timer)
     world.read_state = timer.twice("state read", world.read_state)
     world.ground_contacts = timer.twice("contact read", world.ground_contacts)
     env._start_next = timer.once("resets", env._start_next)
@@ -107,15 +114,15 @@ def main() -> None:
     reference_timers = {name: PartTimer() for name in references}
     for name, reference in references.items():
         world = reference.world if name == "replay" else reference.worlds[0]
-        world.step_pd_targets = reference_timers[name].once(PHYSICS, world.step_pd_targets)
+        time_physics(world, reference_timers[name])
     rows: dict[str, list[float]] = {}
     for _ in range(args.rounds):
         timer.reset()
         env_steps, env_seconds = loop.run(args.seconds)
         steps = env_steps // args.n
         ms = lambda seconds, count: 1e3 * seconds / count
-        in_parts = sum(timer.first.values()) + sum(timer.again.values())
-        figures = {f"{name} first": ms(timer.first[name], steps) for name in (PHYSICS, *TWICE, *ONCE)}
+        in_parts = sum(timer.first.values()) - timer.first[STABLE_PD] + sum(timer.again.values())
+        figures = {f"{name} first": ms(timer.first[name], steps) for name in (PHYSICS, STABLE_PD, *TWICE, *ONCE)}
         figures.update({f"{name} again": ms(timer.again[name], steps) for name in TWICE})
         figures["rest"] = ms(env_seconds - in_parts, steps)
         figures["step"] = ms(env_seconds - sum(timer.again.values()), steps)
@@ -124,6 +131,7 @@ def main() -> None:
             reference_steps, reference_seconds = reference.run(args.seconds)
             reference_steps //= args.n
             figures[f"{name} physics"] = ms(reference_timers[name].first[PHYSICS], reference_steps)
+            figures[f"{name} stable PD"] = ms(reference_timers[name].first[STABLE_PD], reference_steps)
             figures[f"{name} step"] = ms(reference_seconds, reference_steps)
         for name, value in figures.items():
             rows.setdefault(name, []).append(value)
@@ -135,6 +143,7 @@ def main() -> None:
           f"rounds of {args.seconds:g} s (the env's step without the repeated runs)")  # fmt: skip
     print(f"{'part':<26} {'in the step':>12} {'again at once':>14} {'ratio':>6}")
     print(f"{PHYSICS:<26} {median[f'{PHYSICS} first']:>12.2f}")
+    print(f"{STABLE_PD:<26} {median[f'{STABLE_PD} first']:>12.2f}")
     for name in TWICE:
         first, again = median[f"{name} first"], median[f"{name} again"]
         print(f"{name:<26} {first:>12.2f} {again:>14.2f} {first / again:>6.2f}")
@@ -144,7 +153,8 @@ def main() -> None:
     print(f"{'step':<26} {median['step']:>12.2f}")
     for name in references:
         physics, reference_step = median[f"{name} physics"], median[f"{name} step"]
-        print(f"{name} loop: physics {physics:.2f}, the rest {reference_step - physics:.2f}, step {reference_step:.2f}; "
+        print(f"{name} loop: physics {physics:.2f} (stable PD sends {median[f'{name} stable PD']:.2f}), the rest "
+              f"{reference_step - physics:.2f}, step {reference_step:.2f}; "
               f"env / {name}: step time {median['step'] / reference_step:.2f}, physics "
               f"{median[f'{PHYSICS} first'] / physics:.2f}")  # fmt: skip
 

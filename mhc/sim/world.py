@@ -221,13 +221,17 @@ class BulletWorld:
             self._send_servo_targets(targets)
         for _ in range(self.config.substeps):
             if targets is not None and self.config.actuator == "stable_pd":
-                for h, tgt in zip(self.humanoids, targets, strict=True):
-                    p.setJointMotorControlMultiDofArray(
-                        h.id, self.joints, p.STABLE_PD_CONTROL, targetPositions=tgt,
-                        targetVelocities=self.zero_velocity, positionGains=self.kp, velocityGains=self.kd,
-                        forces=self.max_force, physicsClientId=self.client,
-                    )  # fmt: skip
+                self._send_stable_pd(targets)
             p.stepSimulation(physicsClientId=self.client)
+
+    def _send_stable_pd(self, targets: list) -> None:
+        """Stable PD toward per-humanoid targets for the next substep. Measured here, a call costs ~40 us a humanoid,
+        10x a position-motor call with the same arguments: ~40 % of the physics (benchmarks/bench_env_parts.py)."""
+        for h, tgt in zip(self.humanoids, targets, strict=True):
+            p.setJointMotorControlMultiDofArray(
+                h.id, self.joints, p.STABLE_PD_CONTROL, targetPositions=tgt, targetVelocities=self.zero_velocity,
+                positionGains=self.kp, velocityGains=self.kd, forces=self.max_force, physicsClientId=self.client,
+            )  # fmt: skip
 
     def _send_servo_targets(self, targets: list | None) -> None:
         """Position motors toward the targets for the whole control step; None: zero-force motors (limp)."""
