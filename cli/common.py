@@ -14,6 +14,7 @@ from mhc.augment import combine
 EXIT_OK = 0
 EXIT_SOME_FAILED = 1  # the command ran, but some inputs failed (with --skip-bad)
 EXIT_BAD_INPUT = 2  # bad arguments or bad input: nothing was written
+EXIT_RUN_FAILED = 3  # a run stopped partway (a training run diverged): what it had saved stays as it was
 
 
 def progress(total: int, desc: str, unit: str = "clip"):

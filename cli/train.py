@@ -18,8 +18,9 @@ from __future__ import annotations
 import signal
 import sys
 import time
+from pathlib import Path
 
-from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, print_json, progress
+from cli.common import EXIT_OK, EXIT_RUN_FAILED, add_json_flag, add_stage_parser, fail, print_json, progress
 from mhc.train.config import config_to_dict, load_config
 
 # flag → config key
@@ -62,8 +63,6 @@ def _overrides(args) -> dict:
 
 
 def _config(args):
-    from pathlib import Path
-
     from mhc.prepare import DATASETS_DIR
 
     path = args.config
@@ -100,6 +99,10 @@ def run(args) -> int:
 
     try:
         last = trainer.train(progress=show)
+    except ValueError as exc:  # a diverged controller's non-finite actions, say; nothing more is saved
+        saved = Path(args.out) / "checkpoint.pt"
+        kept = f"{saved} is the last checkpoint" if saved.is_file() else "no checkpoint was written"
+        return fail(f"training stopped in iteration {trainer.iteration + 1}: {exc}; {kept}", EXIT_RUN_FAILED)
     finally:
         bar.close()
         trainer.close()

@@ -20,6 +20,20 @@ from mhc.rotations import quat_conjugate, quat_mul
 from mhc.sim.world import pd_target_sources
 
 
+def checked_actions(action, num_envs: int) -> torch.Tensor:
+    """Actions (num_envs, 28) as a detached float32 tensor. Any other shape is a ValueError (a single (28,) row
+    would broadcast to every env), and so are non-finite values, naming the envs: a NaN action reaches PyBullet's
+    targets and, through the energy cost, the rewards of that step and the next."""
+    action = torch.as_tensor(action).detach().float()
+    if action.shape != (num_envs, spec.NUM_DOFS):
+        raise ValueError(f"actions must be ({num_envs}, {spec.NUM_DOFS}), a row per env, got {tuple(action.shape)}")
+    if not bool(torch.isfinite(action).all()):
+        bad = torch.nonzero(~torch.isfinite(action).all(1)).squeeze(1).tolist()
+        shown = ", ".join(map(str, bad[:8])) + (f" and {len(bad) - 8} more" if len(bad) > 8 else "")
+        raise ValueError(f"actions of env {shown} are not finite (NaN or inf)")
+    return action
+
+
 def dof_ranges() -> tuple[torch.Tensor, torch.Tensor]:
     """(lower, upper) (28,) of every DoF in DoF order, radians."""
     lower = [v for j in spec.actuated_joints() for v in j.lower]

@@ -16,6 +16,7 @@ import pickle
 import numpy as np
 import torch
 
+from mhc.env.actions import checked_actions
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
 from mhc.ipc import SharedArrays, receive, spawn_worker, split_rows, stop_workers
 
@@ -144,7 +145,8 @@ class ShardedVecEnv:
 
     def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """One control step of every env with actions (N, 28); see HumanoidVecEnv.step."""
-        self.shared.arrays["action"][:] = action.detach().float().numpy()
+        self.shared.arrays["action"][:] = checked_actions(action, self.num_envs).numpy()  # checked here: a worker's
+        # error would name only its own rows
         self._blowups = self._run("step")
         info = {name: self._read(name) for name in step_outputs(self.observation_size)}
         obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")

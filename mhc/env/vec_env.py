@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from mhc.env.actions import ActionMap, TorqueEstimate
+from mhc.env.actions import ActionMap, TorqueEstimate, checked_actions
 from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, frame_mask, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
 from mhc.env.termination import detect_blowup, detect_fall
@@ -257,13 +257,14 @@ class HumanoidVecEnv:
     # -- stepping -------------------------------------------------------------------------------------------
 
     def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
-        """Advance every env one control step with actions (N, 28) in [-1, 1].
+        """Advance every env one control step with actions (N, 28) in [-1, 1] (clipped to it; another shape or a
+        non-finite value is a ValueError).
 
         Returns observations (N, O) (of the new episode where one ended), rewards (N,) without the style term,
         done (N,) bool, and info: per-term rewards, "fall", "timeout", "invalid" (blown up: reset, and not to be
         trained on), "final_obs" and "frames" (the observation and the frames before an auto-reset), the
         running "blowups" count."""
-        action = action.detach().float().clamp(-1.0, 1.0)
+        action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
         target_quat, targets = self._run("actions", self.actions.to_pd_targets, action)
         self.pool.step(targets.double().numpy())
         self.t += 1

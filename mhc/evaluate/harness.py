@@ -45,7 +45,19 @@ class ControllerPolicy:
             policy.norm.load_state_dict(payload["obs_norm"])
         except RuntimeError as exc:
             raise ValueError(f"{checkpoint}: controller weights do not fit its config ({str(exc)[:200]})") from None
+        if not policy.acts_finitely():
+            raise ValueError(f"{checkpoint}: the controller's weights, or its actions on the mean observation, are "
+                             f"not finite (a run that diverged)")  # fmt: skip
         return policy
+
+    @torch.no_grad()
+    def acts_finitely(self) -> bool:
+        """Whether every weight, and the actions on the observations' running mean, are finite: weights can all be
+        finite while every action overflows float32."""
+        weights = [*self.controller.state_dict().values(), *self.norm.state_dict().values()]
+        if not all(torch.isfinite(w).all() for w in weights if w.is_floating_point()):
+            return False
+        return bool(torch.isfinite(self.controller(self.norm(self.norm.mean[None].float()))).all())
 
     @torch.no_grad()
     def __call__(self, obs: torch.Tensor, env: HumanoidVecEnv) -> torch.Tensor:

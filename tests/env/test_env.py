@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import re
 import subprocess
 import sys
 
@@ -270,6 +271,25 @@ def test_env_starts_at_the_episode_state_and_ends_a_limp_fall(deepmimic_dataset)
             if done.any():
                 break
         assert falls == 1 and torch.isfinite(reward).all()
+
+
+def test_step_refuses_actions_of_another_shape_or_not_finite_and_changes_nothing(deepmimic_dataset):
+    walk = deepmimic_dataset.get("humanoid3d_walk")
+    with HumanoidVecEnv(3, FixedEpisodes(_episodes(walk, length=30))) as env:
+        env.reset()
+        before = (env.t.clone(), env.frames.clone(), env.prev_action.clone())
+        for shape in ((28,), (3, 27), (2, 28), (3, 28, 1)):
+            with pytest.raises(ValueError, match=re.escape(f"actions must be (3, 28), a row per env, got {shape}")):
+                env.step(torch.zeros(shape))
+        for bad in (float("nan"), float("inf")):
+            action = torch.zeros(3, 28)
+            action[1, 4], action[2, 0] = bad, bad
+            with pytest.raises(ValueError, match=r"actions of env 1, 2 are not finite"):
+                env.step(action)
+        for name, value in zip(("t", "frames", "prev_action"), before, strict=True):
+            assert torch.equal(getattr(env, name), value), name
+        _, reward, _, _ = env.step(torch.zeros(3, 28))
+        assert torch.isfinite(reward).all() and env.t.tolist() == [1, 1, 1]
 
 
 def test_a_getup_clip_lying_start_does_not_terminate(deepmimic_dataset):

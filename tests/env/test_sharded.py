@@ -89,6 +89,10 @@ def test_sharded_env_reports_worker_errors_and_bad_snapshots(deepmimic_dataset, 
     with ShardedVecEnv(2, _samplers(deepmimic_dataset, 2), short) as env:
         with pytest.raises(RuntimeError, match="env worker failed: ValueError: directive of 120 frames"):
             env.reset()
+        nan = torch.zeros(2, 28)
+        nan[1, 0] = float("nan")  # refused in the caller, naming the env among all the workers' envs
+        with pytest.raises(ValueError, match="actions of env 1 are not finite"):
+            env.step(nan)
         with pytest.raises(ValueError, match="snapshot of 3 env workers, this env has 2"):
             env.load_state_dict({"shards": [{}, {}, {}], "physics": []}, str(tmp_path / "x"))
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -86,11 +87,37 @@ def test_bad_checkpoints_and_configs_fail_with_one_clear_line(tmp_path, smoke_ru
         result = mhc(*args, check=False)
         assert result.returncode == 2, args
         assert "checkpoint.pt: not a readable checkpoint" in result.stderr and len(result.stderr.splitlines()) == 1
+    # finite weights whose actions overflow float32 are refused too, before any rollout
+    payload = torch.load(smoke_run[0] / "checkpoint.pt", weights_only=False)
+    payload["controller"] = {k: v * 1e20 if v.is_floating_point() else v for k, v in payload["controller"].items()}
+    huge = tmp_path / "huge"
+    huge.mkdir()
+    torch.save(payload, huge / "checkpoint.pt")
+    result = mhc("evaluate", str(huge), "--clip", "humanoid3d_walk", "-o", str(tmp_path / "r"), check=False)
+    assert result.returncode == 2 and "its actions on the mean observation, are not finite" in result.stderr
     result = mhc("train", "--config", SMOKE, "--out", str(tmp_path / "x"), "--set", "ppo.nope=1", check=False)
     assert result.returncode == 2 and "nope" in result.stderr
     # resuming with a different learner is refused, not silently merged
     result = mhc("train", "--out", str(smoke_run[0]), "--resume", "--set", "ppo.lr=0.5", check=False)
     assert result.returncode == 2 and "different ppo section" in result.stderr
+
+
+def test_a_diverged_run_stops_with_one_clear_line_saves_nothing_more_and_is_not_evaluated(tmp_path):
+    run = tmp_path / "diverged"  # the first update at this rate leaves every controller weight NaN, and so the actions
+    args = ("train", "--config", SMOKE, "--out", str(run), "--set", "ppo.lr=1e30", "--checkpoint-every", "1")
+    result = mhc(*args, check=False)
+    assert result.returncode == 3
+    error = [line for line in result.stderr.splitlines() if line.startswith("mhc: error:")]
+    assert len(error) == 1 and re.fullmatch(r"mhc: error: training stopped in iteration 2: actions of env 0, .* are not "
+                                            r"finite \(NaN or inf\); (.+) is the last checkpoint", error[0])  # fmt: skip
+    assert error[0].endswith(f"{run / 'checkpoint.pt'} is the last checkpoint")
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["iteration"] == 1
+    # evaluation refuses the checkpoint up front
+    result = mhc("evaluate", str(run), "--clip", "humanoid3d_walk", "-o", str(tmp_path / "report"), check=False)
+    refused = (f"mhc: error: {run}: the controller's weights, or its actions on the mean observation, are not finite "
+               f"(a run that diverged)")  # fmt: skip
+    assert result.returncode == 2 and result.stderr.strip().splitlines() == [refused]
+    assert not (tmp_path / "report").exists()
 
 
 def test_evaluate_and_play_on_the_smoke_checkpoint(tmp_path, smoke_run):
