@@ -10,8 +10,13 @@ Both envs step uniform random actions with episodes from their own package's M+ 
 this checkout's embedded DeepMimic dataset. mode "in-process" (one HumanoidVecEnv of N envs, against one bare loop)
 or "sharded" (a ShardedVecEnv of 2 workers x N, against two bare loops side by side, per core). Prints the medians
 over the slices of this / before, this / bare and before / bare.
+
+The env built (and run) first in a process runs slower: the same code against itself gave this / before 0.949
+built first and 1.014-1.024 built second (in-process, N = 64). So by default (--order both) the comparison runs
+twice, in two processes, each env first once, and prints both and their geometric mean.
 usage: python benchmarks/bench_env_ab.py [--against REV] [--mode in-process|sharded] [--n 64] [--seconds 10]
-example: python benchmarks/bench_env_ab.py --against HEAD~2 --mode sharded   (~1.5 min)
+       [--order both|this-first|before-first]
+example: python benchmarks/bench_env_ab.py --against HEAD~2 --mode sharded   (~3 min)
 """
 
 from __future__ import annotations
@@ -73,15 +78,36 @@ def build_env(package: dict, dataset, mode: str, n: int):
     return package["vec_env"].HumanoidVecEnv(n, samplers[0], config)
 
 
+ORDERS = ("both", "this-first", "before-first")
+
+
+def both_orders(argv: list[str]) -> None:
+    """The comparison in two processes, each env built and run first once; prints both and their geometric mean."""
+    ratios = []
+    for order in ORDERS[1:]:
+        run = subprocess.run([sys.executable, __file__, *argv, "--order", order], capture_output=True, text=True,
+                             check=False)  # fmt: skip
+        if run.returncode != 0:
+            sys.exit(f"bench_env_ab --order {order} failed: {run.stderr.strip()[-500:]}")
+        lines = [line for line in run.stdout.splitlines() if line.strip()]
+        print("\n".join(lines[-2:]))
+        ratios.append(float(re.search(r"this / before ([0-9.]+)", lines[-1]).group(1)))
+    print(f"this / before, geometric mean of the two orders: {(ratios[0] * ratios[1]) ** 0.5:.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--against", default="HEAD", help="the commit to compare with (default HEAD)")
     parser.add_argument("--mode", default="in-process", choices=("in-process", "sharded"))
     parser.add_argument("--n", type=int, default=64, help="envs (per worker when sharded)")
     parser.add_argument("--seconds", type=float, default=10.0, help="seconds of each, in 0.5 s slices")
+    parser.add_argument("--order", default="both", choices=ORDERS, help="which env is built and run first")
     args = parser.parse_args()
     if args.n < 1:
         parser.error(f"--n must be at least 1, got {args.n}")
+    if args.order == "both":
+        both_orders(sys.argv[1:])
+        return
     torch.set_num_threads(1)
     dataset, _ = prepare(expand_inputs([str(resolve_manifest("deepmimic"))]))
     with tempfile.TemporaryDirectory() as scratch:
@@ -91,8 +117,11 @@ def main() -> None:
         mplus = MPlus(dataset, build_pairs(dataset, 64))
         replay = (args.n, pickle.dumps(EpisodeSampler(mplus, p_fallen=0.0, seed=0)), EnvConfig())
         bare = LoopWorkers(ReplayLoop, replay, 2) if workers == 2 else ReplayLoop(*replay)
-        loops = {"this": EnvLoop(build_env(load("mhc"), dataset, args.mode, args.n)),
-                 "before": EnvLoop(build_env(load(BEFORE), dataset, args.mode, args.n)), "bare": bare}  # fmt: skip
+        packages = {"this": "mhc", "before": BEFORE}
+        first = [name for name in packages if args.order.startswith(name)]
+        loops = {name: EnvLoop(build_env(load(packages[name]), dataset, args.mode, args.n))
+                 for name in first + [name for name in packages if name not in first]}  # fmt: skip
+        loops["bare"] = bare
         try:
             rates = interleaved(loops, args.seconds)
         finally:
@@ -100,7 +129,8 @@ def main() -> None:
                 loop.close()
     ratio = lambda a, b: statistics.median(x / y for x, y in zip(rates[a], rates[b], strict=True))
     per_core = {name: statistics.median(r) / workers for name, r in rates.items()}
-    print(f"{args.mode}, N = {args.n}{' per worker, 2 workers' if workers == 2 else ''}, against {args.against}; "
+    print(f"{args.mode}, N = {args.n}{' per worker, 2 workers' if workers == 2 else ''}, against {args.against}, "
+          f"{args.order.replace('-', ' ')}; "
           f"control steps/s per core: this {per_core['this']:.0f}, before {per_core['before']:.0f}, bare "
           f"{per_core['bare']:.0f}")  # fmt: skip
     print(
