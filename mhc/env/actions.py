@@ -29,9 +29,14 @@ def checked_actions(action, num_envs: int) -> torch.Tensor:
         raise ValueError(f"actions must be ({num_envs}, {spec.NUM_DOFS}), a row per env, got {tuple(action.shape)}")
     if not bool(torch.isfinite(action).all()):
         bad = torch.nonzero(~torch.isfinite(action).all(1)).squeeze(1).tolist()
-        shown = ", ".join(map(str, bad[:8])) + (f" and {len(bad) - 8} more" if len(bad) > 8 else "")
-        raise ValueError(f"actions of env {shown} are not finite (NaN or inf)")
+        raise ValueError(f"actions of {env_list(bad)} are not finite (NaN or inf)")
     return action
+
+
+def env_list(ids: list[int], shown: int = 8) -> str:
+    """'env 3', or 'envs 0, 1, 2 and 5 more': env indices for an error message."""
+    more = f" and {len(ids) - shown} more" if len(ids) > shown else ""
+    return f"env{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids[:shown]))}{more}"
 
 
 def dof_ranges() -> tuple[torch.Tensor, torch.Tensor]:

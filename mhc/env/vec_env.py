@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from mhc.env.actions import ActionMap, TorqueEstimate, checked_actions
+from mhc.env.actions import ActionMap, TorqueEstimate, checked_actions, env_list
 from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, frame_mask, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
 from mhc.env.termination import detect_blowup, detect_fall
@@ -50,6 +50,18 @@ class EnvConfig:
     chunk_frames: int = 64
     compiled: bool = False
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+
+    def __post_init__(self):
+        counts = {"horizon": self.horizon, "episode_length": self.episode_length, "episode_block": self.episode_block}
+        for name, value in counts.items():
+            if value < 1:
+                raise ValueError(f"env {name} must be at least 1, got {value}")
+        if not 0.0 <= self.no_termination_fraction <= 1.0:
+            raise ValueError(f"env no_termination_fraction must be within [0, 1], got {self.no_termination_fraction}")
+        if min(self.head_frames, self.chunk_frames) <= self.horizon:  # a step reads H frames past t, and writes one
+            # chunk at most
+            raise ValueError(f"env head_frames ({self.head_frames}) and chunk_frames ({self.chunk_frames}) must be "
+                             f"more than the horizon ({self.horizon})")  # fmt: skip
 
 
 # Top-ups (the next chunk of a drawn directive) also take the envs that would need theirs within this many steps:
@@ -116,11 +128,9 @@ class HumanoidVecEnv:
     then each directive is written chunk_frames at a time as its episode gets there (see mhc.env.episode_queue)."""
 
     def __init__(self, num_envs: int, source, config: EnvConfig = EnvConfig(), workers: int = 1):
+        if num_envs < 1:
+            raise ValueError(f"an env needs at least 1 humanoid, got num_envs {num_envs}")
         self.num_envs, self.source, self.config = num_envs, source, config
-        if min(config.head_frames, config.chunk_frames) <= config.horizon:  # a step reads H frames past t, and
-            # writes one chunk at most
-            raise ValueError(f"head_frames ({config.head_frames}) and chunk_frames ({config.chunk_frames}) must be "
-                             f"more than the horizon ({config.horizon})")  # fmt: skip
         self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.head_frames, config.horizon)
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
@@ -140,6 +150,8 @@ class HumanoidVecEnv:
         if keep:
             self.terminate_on_fall[n - keep :] = False
         self.fallen_start = torch.zeros(n, dtype=torch.bool)
+        self.started = torch.zeros(n, dtype=torch.bool)  # envs given an episode; step needs them all
+        self._all_started = False
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
         # fixed shapes: the action map and the post-physics work. The look blocks of written chunks stay eager:
@@ -202,6 +214,7 @@ class HumanoidVecEnv:
         self.t[env_ids] = 0
         self.prev_action[env_ids] = 0.0
         self.fallen_start[env_ids] = episodes.fallen
+        self.started[env_ids] = True
         self.pool.reset(env_ids.numpy(), chunk.init_state)
         self.frames[env_ids] = episodes.init.float()
 
@@ -264,6 +277,8 @@ class HumanoidVecEnv:
         done (N,) bool, and info: per-term rewards, "fall", "timeout", "invalid" (blown up: reset, and not to be
         trained on), "final_obs" and "frames" (the observation and the frames before an auto-reset), the
         running "blowups" count."""
+        if not self._all_started:
+            self._require_started()
         action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
         target_quat, targets = self._run("actions", self.actions.to_pd_targets, action)
         self.pool.step(targets.double().numpy())
@@ -290,6 +305,14 @@ class HumanoidVecEnv:
             obs[ids] = self._start_next(ids)
         info["blowups"] = self.blowups
         return obs, reward, done, info
+
+    def _require_started(self) -> None:
+        """A RuntimeError naming the envs that have no episode yet (step before reset)."""
+        waiting = torch.nonzero(~self.started).squeeze(1).tolist()
+        if waiting:
+            raise RuntimeError(f"{env_list(waiting)} {'has' if len(waiting) == 1 else 'have'} no episode yet: call "
+                               f"reset() (or start_episodes) before step()")  # fmt: skip
+        self._all_started = True
 
     def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
@@ -336,6 +359,7 @@ class HumanoidVecEnv:
         for path in self.pool.snapshot_paths(scratch_prefix):
             Path(path).unlink()
         self.blowups = int(state["blowups"])
+        self.started[:] = True  # a snapshot is of a stepping env
         if "episodes" in state:
             self.queue.load_state_dict(state["episodes"])
         elif state.get("source") is not None:  # a snapshot from before the queue: the source's state alone

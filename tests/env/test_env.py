@@ -273,6 +273,33 @@ def test_env_starts_at_the_episode_state_and_ends_a_limp_fall(deepmimic_dataset)
         assert falls == 1 and torch.isfinite(reward).all()
 
 
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("horizon", 0, "env horizon must be at least 1, got 0"),
+    ("episode_length", 0, "env episode_length must be at least 1, got 0"),
+    ("episode_block", 0, "env episode_block must be at least 1, got 0"),
+    ("no_termination_fraction", 1.5, "env no_termination_fraction must be within [0, 1], got 1.5"),
+    ("head_frames", 10, "env head_frames (10) and chunk_frames (64) must be more than the horizon (10)"),
+])  # fmt: skip
+def test_env_configs_out_of_range_are_refused_with_the_field_named(field, value, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        EnvConfig(**{field: value})
+
+
+def test_an_env_needs_humanoids_and_an_episode_before_it_steps(deepmimic_dataset):
+    walk = deepmimic_dataset.get("humanoid3d_walk")
+    with pytest.raises(ValueError, match="an env needs at least 1 humanoid, got num_envs 0"):
+        HumanoidVecEnv(0, FixedEpisodes(_episodes(walk, length=30)))
+    with HumanoidVecEnv(2, FixedEpisodes(_episodes(walk, length=30))) as env:
+        with pytest.raises(RuntimeError, match=re.escape("envs 0, 1 have no episode yet: call reset()")):
+            env.step(torch.zeros(2, 28))
+        env.start_episodes(torch.tensor([1]), _episodes(walk, length=30))
+        with pytest.raises(RuntimeError, match=re.escape("env 0 has no episode yet")):
+            env.step(torch.zeros(2, 28))
+        env.start_episodes(torch.tensor([0]), _episodes(walk, length=30))
+        _, reward, _, _ = env.step(torch.zeros(2, 28))
+        assert torch.isfinite(reward).all()
+
+
 def test_step_refuses_actions_of_another_shape_or_not_finite_and_changes_nothing(deepmimic_dataset):
     walk = deepmimic_dataset.get("humanoid3d_walk")
     with HumanoidVecEnv(3, FixedEpisodes(_episodes(walk, length=30))) as env:
@@ -284,7 +311,7 @@ def test_step_refuses_actions_of_another_shape_or_not_finite_and_changes_nothing
         for bad in (float("nan"), float("inf")):
             action = torch.zeros(3, 28)
             action[1, 4], action[2, 0] = bad, bad
-            with pytest.raises(ValueError, match=r"actions of env 1, 2 are not finite"):
+            with pytest.raises(ValueError, match=r"actions of envs 1, 2 are not finite"):
                 env.step(action)
         for name, value in zip(("t", "frames", "prev_action"), before, strict=True):
             assert torch.equal(getattr(env, name), value), name

@@ -108,7 +108,7 @@ def test_a_diverged_run_stops_with_one_clear_line_saves_nothing_more_and_is_not_
     result = mhc(*args, check=False)
     assert result.returncode == 3
     error = [line for line in result.stderr.splitlines() if line.startswith("mhc: error:")]
-    assert len(error) == 1 and re.fullmatch(r"mhc: error: training stopped in iteration 2: actions of env 0, .* are not "
+    assert len(error) == 1 and re.fullmatch(r"mhc: error: training stopped in iteration 2: actions of envs 0, .* are not "
                                             r"finite \(NaN or inf\); (.+) is the last checkpoint", error[0])  # fmt: skip
     assert error[0].endswith(f"{run / 'checkpoint.pt'} is the last checkpoint")
     assert torch.load(run / "checkpoint.pt", weights_only=False)["iteration"] == 1
