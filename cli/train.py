@@ -99,7 +99,7 @@ def run(args) -> int:
 
     try:
         last = trainer.train(progress=show)
-    except ValueError as exc:  # a diverged controller's non-finite actions, say; nothing more is saved
+    except ValueError as exc:  # a diverged run (non-finite weights or actions), say; nothing more is saved
         saved = Path(args.out) / "checkpoint.pt"
         kept = f"{saved} is the last checkpoint" if saved.is_file() else "no checkpoint was written"
         return fail(f"training stopped in iteration {trainer.iteration + 1}: {exc}; {kept}", EXIT_RUN_FAILED)

@@ -194,6 +194,7 @@ class Trainer:
         advantages, returns = compute_gae(rollout, last_value, c.ppo.gamma, c.ppo.lam)
         ppo_stats = ppo_update(self.controller, self.critic, normed, self.optimizer, rollout, advantages,
                                returns, c.ppo, self.generator, autocast=c.ppo.bf16)  # fmt: skip
+        self._require_finite_weights()
         self.acting.sync()
         self.obs_norm.update(rollout.obs[rollout.weight > 0])
         t2 = time.perf_counter()
@@ -319,6 +320,14 @@ class Trainer:
         return bf16_autocast(self.device, self.config.amp.bf16)
 
     # -- checkpoints ----------------------------------------------------------------------------------------
+
+    def _require_finite_weights(self) -> None:
+        """A ValueError naming the networks this iteration's updates left with non-finite weights (a diverged run),
+        raised before anything acts on them or saves them over the last checkpoint."""
+        networks = {"controller": self.controller, "critic": self.critic, "discriminator": self.disc}
+        bad = [name for name, net in networks.items() if not all(torch.isfinite(p).all() for p in net.parameters())]
+        if bad:
+            raise ValueError(f"its updates left non-finite weights in the {' and '.join(bad)}")
 
     def save(self) -> Path:
         """Write the run's checkpoint (atomically) and the resolved config beside it."""

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -87,14 +86,18 @@ def test_bad_checkpoints_and_configs_fail_with_one_clear_line(tmp_path, smoke_ru
         result = mhc(*args, check=False)
         assert result.returncode == 2, args
         assert "checkpoint.pt: not a readable checkpoint" in result.stderr and len(result.stderr.splitlines()) == 1
-    # finite weights whose actions overflow float32 are refused too, before any rollout
-    payload = torch.load(smoke_run[0] / "checkpoint.pt", weights_only=False)
-    payload["controller"] = {k: v * 1e20 if v.is_floating_point() else v for k, v in payload["controller"].items()}
-    huge = tmp_path / "huge"
-    huge.mkdir()
-    torch.save(payload, huge / "checkpoint.pt")
-    result = mhc("evaluate", str(huge), "--clip", "humanoid3d_walk", "-o", str(tmp_path / "r"), check=False)
-    assert result.returncode == 2 and "its actions on the mean observation, are not finite" in result.stderr
+    # a controller with NaN weights, or finite weights whose actions overflow float32, is refused before any rollout
+    for name, scale in (("nan", float("nan")), ("huge", 1e20)):
+        payload = torch.load(smoke_run[0] / "checkpoint.pt", weights_only=False)
+        payload["controller"] = {k: v * scale if v.is_floating_point() else v for k, v in payload["controller"].items()}
+        (tmp_path / name).mkdir()
+        torch.save(payload, tmp_path / name / "checkpoint.pt")
+        result = mhc("evaluate", str(tmp_path / name), "--clip", "humanoid3d_walk", "-o", str(tmp_path / "r"),
+                     check=False)  # fmt: skip
+        refused = (f"mhc: error: {tmp_path / name}: the controller's weights, or its actions on the mean observation, "
+                   f"are not finite (a run that diverged)")  # fmt: skip
+        assert result.returncode == 2 and result.stderr.strip().splitlines() == [refused], name
+        assert not (tmp_path / "r").exists()
     result = mhc("train", "--config", SMOKE, "--out", str(tmp_path / "x"), "--set", "ppo.nope=1", check=False)
     assert result.returncode == 2 and "nope" in result.stderr
     # resuming with a different learner is refused, not silently merged
@@ -102,22 +105,15 @@ def test_bad_checkpoints_and_configs_fail_with_one_clear_line(tmp_path, smoke_ru
     assert result.returncode == 2 and "different ppo section" in result.stderr
 
 
-def test_a_diverged_run_stops_with_one_clear_line_saves_nothing_more_and_is_not_evaluated(tmp_path):
-    run = tmp_path / "diverged"  # the first update at this rate leaves every controller weight NaN, and so the actions
-    args = ("train", "--config", SMOKE, "--out", str(run), "--set", "ppo.lr=1e30", "--checkpoint-every", "1")
-    result = mhc(*args, check=False)
+def test_a_diverged_run_stops_with_one_clear_line_and_saves_nothing(tmp_path):
+    run = tmp_path / "diverged"  # the first update at this rate leaves the controller's and critic's weights NaN
+    result = mhc("train", "--config", SMOKE, "--out", str(run), "--set", "ppo.lr=1e30", "--checkpoint-every", "1",
+                 check=False)  # fmt: skip
     assert result.returncode == 3
-    error = [line for line in result.stderr.splitlines() if line.startswith("mhc: error:")]
-    assert len(error) == 1 and re.fullmatch(r"mhc: error: training stopped in iteration 2: actions of envs 0, .* are not "
-                                            r"finite \(NaN or inf\); (.+) is the last checkpoint", error[0])  # fmt: skip
-    assert error[0].endswith(f"{run / 'checkpoint.pt'} is the last checkpoint")
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["iteration"] == 1
-    # evaluation refuses the checkpoint up front
-    result = mhc("evaluate", str(run), "--clip", "humanoid3d_walk", "-o", str(tmp_path / "report"), check=False)
-    refused = (f"mhc: error: {run}: the controller's weights, or its actions on the mean observation, are not finite "
-               f"(a run that diverged)")  # fmt: skip
-    assert result.returncode == 2 and result.stderr.strip().splitlines() == [refused]
-    assert not (tmp_path / "report").exists()
+    stopped = ("mhc: error: training stopped in iteration 1: its updates left non-finite weights in the controller "
+               "and critic; no checkpoint was written")  # fmt: skip
+    assert [line for line in result.stderr.splitlines() if line.startswith("mhc: error:")] == [stopped]
+    assert not (run / "checkpoint.pt").exists()
 
 
 def test_evaluate_and_play_on_the_smoke_checkpoint(tmp_path, smoke_run):
