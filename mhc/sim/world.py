@@ -225,8 +225,9 @@ class BulletWorld:
             p.stepSimulation(physicsClientId=self.client)
 
     def _send_stable_pd(self, targets: list) -> None:
-        """Stable PD toward per-humanoid targets for the next substep. Measured here, a call costs ~40 us a humanoid,
-        10x a position-motor call with the same arguments: ~40 % of the physics (benchmarks/bench_env_parts.py)."""
+        """Stable PD toward per-humanoid targets for the next substep. Measured here, a call costs ~40-48 us a
+        humanoid, ~10x a position-motor call with the same arguments: about half the physics time
+        (benchmarks/bench_env_parts.py; benchmarks/bench_stable_pd.py reproduces what the call computes)."""
         for h, tgt in zip(self.humanoids, targets, strict=True):
             p.setJointMotorControlMultiDofArray(
                 h.id, self.joints, p.STABLE_PD_CONTROL, targetPositions=tgt, targetVelocities=self.zero_velocity,
