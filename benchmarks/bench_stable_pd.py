@@ -34,21 +34,8 @@ import pybullet as p
 import torch
 
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
+from mhc.rotations import quat_conjugate, quat_from_axis_angle, quat_mul, quat_to_exp_map, quat_to_matrix
 from mhc.sim.world import BulletWorld, state_from_frames
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a b for xyzw quaternions."""
-    (ax, ay, az, aw), (bx, by, bz, bw) = a, b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by, aw * by + ay * bw + az * bx - ax * bz,
-                     aw * bz + az * bw + ax * by - ay * bx, aw * bw - ax * bx - ay * by - az * bz])  # fmt: skip
-
-
-def _rotation_vector(q: np.ndarray) -> np.ndarray:
-    """The rotation vector (axis times angle, the shorter way round) of a unit xyzw quaternion."""
-    q = q if q[3] >= 0 else -q
-    s = np.linalg.norm(q[:3])
-    return q[:3] / s * 2.0 * np.arctan2(s, q[3]) if s > 1e-12 else 2.0 * q[:3]
 
 
 class StablePDParts:
@@ -72,17 +59,22 @@ class StablePDParts:
         return q, v, joints
 
     def errors(self, joints, targets: list) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Position errors at the predicted pose, kp, kd and effort per generalised velocity (root: zeros)."""
+        """Position errors at the predicted pose, kp, kd and effort per generalised velocity (root: zeros); the
+        ball joints' errors in one batched pass."""
+        world, ball = self.world, [len(position) == 4 for position, *_ in joints]
+        as_tensor = lambda rows: torch.tensor(rows, dtype=torch.float64)
+        quat = as_tensor([j[0] for j, is_ball in zip(joints, ball, strict=True) if is_ball])
+        omega = as_tensor([[*j[1], 0.0] for j, is_ball in zip(joints, ball, strict=True) if is_ball])
+        quat = quat + 0.5 * self.dt * quat_mul(quat, omega)
+        quat = quat / quat.norm(dim=-1, keepdim=True)
+        target = as_tensor([t for t, is_ball in zip(targets, ball, strict=True) if is_ball])
+        ball_errors = iter(quat_to_exp_map(quat_mul(quat_conjugate(quat), target)).tolist())
         error, kp, kd, effort = [0.0] * 7, [0.0] * 7, [0.0] * 7, [0.0] * 7
-        world = self.world
-        for (joint_position, joint_velocity, *_), target, gain_p, gain_d, force in zip(
-            joints, targets, world.kp, world.kd, world.max_force, strict=True
+        for (joint_position, joint_velocity, *_), is_ball, target, gain_p, gain_d, force in zip(
+            joints, ball, targets, world.kp, world.kd, world.max_force, strict=True
         ):
-            if len(joint_position) == 4:
-                quat = np.asarray(joint_position)
-                quat = quat + 0.5 * self.dt * _quat_mul(quat, np.array([*joint_velocity, 0.0]))
-                quat /= np.linalg.norm(quat)
-                error += [*_rotation_vector(_quat_mul(quat * [-1, -1, -1, 1], np.asarray(target))), 0.0]
+            if is_ball:
+                error += [*next(ball_errors), 0.0]
                 kp, kd, effort = kp + [gain_p] * 3 + [0.0], kd + [gain_d] * 3 + [0.0], effort + [force[0]] * 3 + [0.0]
             else:
                 error.append(target[0] - (joint_position[0] + self.dt * joint_velocity[0]))
@@ -124,14 +116,6 @@ def _skew(v: torch.Tensor) -> torch.Tensor:
     return torch.stack((zero, -z, y, z, zero, -x, -y, x, zero), -1).unflatten(-1, (3, 3))
 
 
-def _quat_matrix(q: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices (..., 3, 3) of xyzw quaternions (..., 4)."""
-    x, y, z, w = q.unbind(-1)
-    return torch.stack((1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-                        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-                        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)), -1).unflatten(-1, (3, 3))  # fmt: skip
-
-
 def _cross_motion(n: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Spatial motion cross product n x s, (angular; linear) about the world origin."""
     return torch.cat((torch.linalg.cross(n[..., :3], s[..., :3]),
@@ -160,10 +144,10 @@ class BatchedDynamics:
         self.kinds = [i[2] for i in info]
         self.parent = [i[16] + 1 for i in info]  # body index of each link's parent (0 = base)
         self.joint_pos = torch.tensor([i[14] for i in info], dtype=torch.float64)
-        self.joint_rot = _quat_matrix(torch.tensor([i[15] for i in info], dtype=torch.float64))
+        self.joint_rot = quat_to_matrix(torch.tensor([i[15] for i in info], dtype=torch.float64))
         self.axis = torch.tensor([i[13] for i in info], dtype=torch.float64)
         self.com_pos = torch.tensor([d[3] for d in dynamics], dtype=torch.float64)
-        self.com_rot = _quat_matrix(torch.tensor([d[4] for d in dynamics], dtype=torch.float64))
+        self.com_rot = quat_to_matrix(torch.tensor([d[4] for d in dynamics], dtype=torch.float64))
         self.mass = torch.tensor([d[0] for d in dynamics], dtype=torch.float64)
         self.owner = [0] * 6  # the body each generalised velocity moves
         for link, kind in enumerate(self.kinds):
@@ -178,13 +162,12 @@ class BatchedDynamics:
                     break
                 a = self.parent[a - 1]
         self.moves = ancestor[:, self.owner]  # (bodies, D): whether velocity k moves body b
-        self.inertia = torch.zeros(bodies, 3, 3, dtype=torch.float64)
         self.inertia = self._fit_inertia(world, poses)
 
     def frames(self, base_pos, base_quat, joint_rot):
         """World COM frames (N, B, 3), (N, B, 3, 3) and joint frames of the links (N, L, 3), (N, L, 3, 3) from the
         base COM pose and each link's joint rotation (N, L, 3, 3)."""
-        com_pos, com_rot, joint_pos, link_rot = [base_pos], [_quat_matrix(base_quat)], [], []
+        com_pos, com_rot, joint_pos, link_rot = [base_pos], [quat_to_matrix(base_quat)], [], []
         for link, parent in enumerate(self.parent):
             frame = com_rot[parent] @ self.joint_rot[link]
             joint_pos.append(com_pos[parent] + com_rot[parent] @ self.joint_pos[link])
@@ -223,19 +206,19 @@ class BatchedDynamics:
         rows, rhs = [], []
         for state in poses:
             world.reset(0, state)
-            q, _ = read_generalised(world)
+            q, _ = read_generalised(world, self)
             q = tuple(x[:1] for x in q)
             com_pos, com_rot, joint_pos, link_rot = self.frames(*q)
-            s = self.columns(com_pos, joint_pos, link_rot)
+            jacobian = self.jacobian(self.columns(com_pos, joint_pos, link_rot))
             zero = torch.zeros(1, len(self.mass), 3, 3, dtype=torch.float64)
-            plain = self.mass_matrix(s, self.spatial_inertia(com_pos, com_rot, zero))[0]
+            plain = self.mass_matrix(jacobian, self.spatial_inertia(com_pos, com_rot, zero))[0]
             basis = []
             for b in range(len(self.mass)):
                 for i, j in pairs:
                     unit = torch.zeros(1, len(self.mass), 3, 3, dtype=torch.float64)
                     unit[0, b, i, j] = unit[0, b, j, i] = 1.0
                     only = self.spatial_inertia(com_pos, com_rot, unit) - self.spatial_inertia(com_pos, com_rot, zero)
-                    basis.append((self.mass_matrix(s, only)[0]).reshape(-1))
+                    basis.append((self.mass_matrix(jacobian, only)[0]).reshape(-1))
             rows.append(torch.stack(basis, 1))
             rhs.append((pybullet_mass_matrix(world, self) - plain).reshape(-1))
         values = torch.linalg.lstsq(torch.cat(rows), torch.cat(rhs)[:, None], driver="gelsd").solution[:, 0]
@@ -244,9 +227,13 @@ class BatchedDynamics:
             inertia[b, i, j] = inertia[b, j, i] = values[k]
         return inertia
 
-    def mass_matrix(self, s: torch.Tensor, spatial: torch.Tensor) -> torch.Tensor:
+    def jacobian(self, s: torch.Tensor) -> torch.Tensor:
+        """Each body's spatial Jacobian (N, B, D, 6) from the motion vectors (N, D, 6): those that move it."""
+        return s[:, None] * self.moves[None, :, :, None]
+
+    @staticmethod
+    def mass_matrix(jacobian: torch.Tensor, spatial: torch.Tensor) -> torch.Tensor:
         """M (N, D, D) = sum over bodies of J_b^T I_b J_b."""
-        jacobian = s[:, None] * self.moves[None, :, :, None]  # (N, B, D, 6)
         return torch.einsum("nbkx,nbxy,nbly->nkl", jacobian, spatial, jacobian)
 
     def __call__(self, q: tuple, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -255,8 +242,8 @@ class BatchedDynamics:
         com_pos, com_rot, joint_pos, link_rot = self.frames(*q)
         s = self.columns(com_pos, joint_pos, link_rot)
         spatial = self.spatial_inertia(com_pos, com_rot, self.inertia.expand(len(v), -1, -1, -1))
-        jacobian = s[:, None] * self.moves[None, :, :, None]
-        mass = torch.einsum("nbkx,nbxy,nbly->nkl", jacobian, spatial, jacobian)
+        jacobian = self.jacobian(s)
+        mass = self.mass_matrix(jacobian, spatial)
         velocity = torch.einsum("nbkx,nk->nbx", jacobian, v)  # each body's spatial velocity
         owner = torch.tensor(self.owner)
         s_dot = _cross_motion(velocity[:, owner], s)  # joint axes move with their child body
@@ -265,37 +252,35 @@ class BatchedDynamics:
         s_dot[:, 3:6] = torch.cat((torch.zeros_like(base_rot), torch.linalg.cross(
             v[:, None, :3].expand(-1, 3, -1), base_rot.transpose(-1, -2))), -1)  # fmt: skip
         gravity = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, 9.81], dtype=torch.float64)
-        acceleration = torch.einsum("nbkx,nk->nbx", s_dot[:, None] * self.moves[None, :, :, None], v) + gravity
+        acceleration = torch.einsum("nbkx,nk->nbx", self.jacobian(s_dot), v) + gravity
         force = torch.einsum("nbxy,nby->nbx", spatial, acceleration)
         force = force + _cross_force(velocity, torch.einsum("nbxy,nby->nbx", spatial, velocity))
         return mass, torch.einsum("nbkx,nbx->nk", jacobian, force)
 
 
-def read_generalised(world: BulletWorld) -> tuple[tuple, torch.Tensor]:
+def read_generalised(world: BulletWorld, model: BatchedDynamics) -> tuple[tuple, torch.Tensor]:
     """Every humanoid's (base COM position (N, 3), quaternion (N, 4), joint rotations (N, L, 3, 3)) and velocities
     (N, D), read from PyBullet."""
-    c = world.client
+    c, links = world.client, list(range(len(model.kinds)))
     positions, quats, rotations, velocities = [], [], [], []
     for h in world.humanoids:
         position, orientation = p.getBasePositionAndOrientation(h.id, physicsClientId=c)
         linear, angular = p.getBaseVelocity(h.id, physicsClientId=c)
-        links = p.getNumJoints(h.id, physicsClientId=c)
-        joints = p.getJointStatesMultiDof(h.id, list(range(links)), physicsClientId=c)
-        rots, vel = [], [*linear, *angular]
+        joints = p.getJointStatesMultiDof(h.id, links, physicsClientId=c)
+        quat, vel = [], [*linear, *angular]
         for link, (joint_position, joint_velocity, *_) in enumerate(joints):
-            kind = p.getJointInfo(h.id, link, physicsClientId=c)[2]
+            kind = model.kinds[link]
             if kind == p.JOINT_SPHERICAL:
-                rots.append(_quat_matrix(torch.tensor(joint_position, dtype=torch.float64)))
+                quat.append(torch.tensor(joint_position, dtype=torch.float64))
             elif kind == p.JOINT_REVOLUTE:
-                axis = p.getJointInfo(h.id, link, physicsClientId=c)[13]
-                rots.append(_quat_matrix(torch.tensor(p.getQuaternionFromAxisAngle(axis, joint_position[0]),
-                                                      dtype=torch.float64)))  # fmt: skip
+                angle = torch.tensor(joint_position[0], dtype=torch.float64)
+                quat.append(quat_from_axis_angle(model.axis[link], angle))
             else:
-                rots.append(torch.eye(3, dtype=torch.float64))
+                quat.append(torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64))
             vel += joint_velocity
         positions.append(position)
         quats.append(orientation)
-        rotations.append(torch.stack(rots))
+        rotations.append(quat_to_matrix(torch.stack(quat)))
         velocities.append(vel)
     as_tensor = lambda x: torch.tensor(x, dtype=torch.float64)
     return (as_tensor(positions), as_tensor(quats), torch.stack(rotations)), as_tensor(velocities)
@@ -392,7 +377,7 @@ def batched_check(walk) -> dict:
     targets = world.cut_targets(world.flat_targets(state_from_frames(walk[frames]).joint_quat))
     for _ in range(3):
         world.step_pd_targets(targets)
-    q, v = read_generalised(world)
+    q, v = read_generalised(world, model)
     mass, bias = model(q, v)
     expected = [(pybullet_mass_matrix(world, model, i), pybullet_bias(world, model, i)) for i in range(len(frames))]
     world.close()
