@@ -22,6 +22,7 @@ from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
 from mhc.sim.humanoid import BulletHumanoid, hinge_angle
+from mhc.sim.stable_pd import BatchedStablePD
 
 # stable_pd: PyBullet's stable PD (explicit torques from the PD law, predicted one step ahead without contacts),
 # re-sent every substep. servo: PyBullet's position motors, velocity constraints solved together with the contacts
@@ -29,13 +30,17 @@ from mhc.sim.humanoid import BulletHumanoid, hinge_angle
 # is the implicit PD law's, kp e / (kp dt + kd), so its position gain is kp dt / (kp dt + kd). Measured trade-offs
 # in docs/architecture.md (Physics).
 ACTUATORS = ("stable_pd", "servo")
+# Who computes stable PD: "batched", all humanoids of a world in one compiled call sent as torques
+# (mhc.sim.stable_pd: PyBullet's law and dynamics reproduced, the same torques within 1e-9), or "bullet",
+# PyBullet's STABLE_PD_CONTROL call per humanoid (~40-48 us each, about half the physics).
+STABLE_PD_SOLVERS = ("batched", "bullet")
 
 
 @dataclass(frozen=True)
 class PhysicsConfig:
     """Physics settings: physics_hz steps per second, control_hz actions per second (physics_hz / control_hz
-    substeps each), the solver's iterations, a scale on the spec's PD gains, a scale on the link inertias, and the
-    actuator (one of ACTUATORS).
+    substeps each), the solver's iterations, a scale on the spec's PD gains, a scale on the link inertias, the
+    actuator (one of ACTUATORS) and, for stable PD, who computes it (one of STABLE_PD_SOLVERS).
 
     inertia_scale stands in for rotor inertia (armature), which PyBullet lacks: at 1, stable PD with ground
     contact diverged in 8 of 8 falls at 60, 120 and 240 Hz alike (and PyBullet's own DeepMimic humanoid in 3-4
@@ -47,10 +52,14 @@ class PhysicsConfig:
     gain_scale: float = 1.0
     inertia_scale: float = 5.0
     actuator: str = "stable_pd"
+    stable_pd_solver: str = "batched"
 
     def __post_init__(self):
         if self.actuator not in ACTUATORS:
             raise ValueError(f"actuator must be one of {', '.join(ACTUATORS)}, got {self.actuator!r}")
+        if self.stable_pd_solver not in STABLE_PD_SOLVERS:
+            raise ValueError(f"stable_pd_solver must be one of {', '.join(STABLE_PD_SOLVERS)}, got "
+                             f"{self.stable_pd_solver!r}")  # fmt: skip
 
     @property
     def substeps(self) -> int:
@@ -141,6 +150,18 @@ class BulletWorld:
         self.zero_velocity = [[0.0] * len(f) for f in self.max_force]
         for h in self.humanoids:
             self._release_default_motors(h)
+        self._batched_pd = None
+        if config.actuator == "stable_pd" and config.stable_pd_solver == "batched":
+            self._batched_pd = BatchedStablePD(
+                c, first.id, *(np.repeat(g, [len(f) for f in self.max_force]) for g in (self.kp, self.kd)),
+                np.concatenate(self.max_force), 1.0 / config.physics_hz,
+            )  # fmt: skip
+        # the last raw state read of each humanoid (what the batched stable PD needs before a substep), and whether
+        # PyBullet's state still matches it (a step or a reset since makes it stale)
+        n = num_humanoids
+        self._raw = (np.zeros((n, 13)), np.zeros((n, self._position_width)), np.zeros((n, spec.NUM_DOFS)))
+        self._raw_fresh = np.zeros(n, dtype=bool)
+        self._torques = np.zeros((n, spec.NUM_DOFS))
 
     def _disable_cross_collisions(self) -> None:
         """Humanoids collide with the plane only: group 2 / mask 1 against the plane's group 1 / mask 2 (Bullet
@@ -200,6 +221,7 @@ class BulletWorld:
         """Send reset_commands' resets to PyBullet."""
         c = self.client
         for index, base_pos, quat, base_vel, omega, targets, velocities in commands:
+            self._raw_fresh[index] = False
             h = self.humanoids[index]
             p.resetBasePositionAndOrientation(h.id, base_pos, quat, physicsClientId=c)
             p.resetBaseVelocity(h.id, base_vel, omega, physicsClientId=c)
@@ -213,16 +235,41 @@ class BulletWorld:
 
     def step_flat(self, targets: np.ndarray | None) -> None:
         """Advance one control step toward flat targets (N, W) (see pd_target_sources); None = no torques."""
+        if targets is not None and self._batched_pd is not None:
+            self._step_batched_pd(np.ascontiguousarray(targets, dtype=np.float64))
+            return
         self.step_pd_targets(None if targets is None else self.cut_targets(targets))
 
     def step_pd_targets(self, targets: list | None) -> None:
         """One control step toward per-humanoid PyBullet targets from `pd_targets`; None = no torques."""
+        if targets is not None and self._batched_pd is not None:
+            self._step_batched_pd(np.array([list(chain.from_iterable(t)) for t in targets]))
+            return
         if self.config.actuator == "servo":
             self._send_servo_targets(targets)
         for _ in range(self.config.substeps):
             if targets is not None and self.config.actuator == "stable_pd":
                 self._send_stable_pd(targets)
-            p.stepSimulation(physicsClientId=self.client)
+            self._step_simulation()
+
+    def _step_simulation(self) -> None:
+        p.stepSimulation(physicsClientId=self.client)
+        self._raw_fresh[:] = False
+
+    def _step_batched_pd(self, flat: np.ndarray) -> None:
+        """The substeps with stable PD computed for all humanoids at once (mhc.sim.stable_pd) from their state
+        before each substep: the last read where it is still fresh (after a control step, the caller's read),
+        read again where not (after the first substep, all of them)."""
+        c = self.client
+        for _ in range(self.config.substeps):
+            stale = np.flatnonzero(~self._raw_fresh)
+            if len(stale):
+                self._read_raw(stale)
+            torques = self._batched_pd.torques(*self._raw, flat, self._torques)
+            for h, row in zip(self.humanoids, torques.tolist(), strict=True):
+                p.setJointMotorControlMultiDofArray(h.id, self.joints, p.TORQUE_CONTROL, forces=self._cut_dofs(row),
+                                                    physicsClientId=c)  # fmt: skip
+            self._step_simulation()
 
     def _send_stable_pd(self, targets: list) -> None:
         """Stable PD toward per-humanoid targets for the next substep. Measured here, a call costs ~40-48 us a
@@ -289,26 +336,17 @@ class BulletWorld:
         self._cut_targets = itemgetter(*(slice(a, b) for a, b in self._target_slices))
         dof_ends = np.cumsum([3 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]).tolist()
         self._velocity_slices = list(zip([0, *dof_ends[:-1]], dof_ends, strict=True))
+        cut_dofs = itemgetter(*(slice(a, b) for a, b in self._velocity_slices))
+        self._cut_dofs = lambda row: list(cut_dofs(row))
 
     def read_state(self, out: SimState | None = None, indices: np.ndarray | None = None) -> SimState:
         """Every humanoid's state (or only those in `indices`) as numpy arrays (N, ...), written into `out` when
         given (other rows untouched).
 
         The PyBullet calls fill flat lists; the conversions run once, vectorised over the humanoids."""
-        c = self.client
         rows = np.arange(len(self.humanoids)) if indices is None else np.asarray(indices)
         out = out or empty_state(len(self.humanoids))
-        base, joints = [], []  # flat Python lists, made arrays once: per-row array writes cost ~0.1 ms more a step
-        for i in rows.tolist():
-            body = self.humanoids[i].id
-            base += sum(p.getBasePositionAndOrientation(body, physicsClientId=c), ())
-            base += sum(p.getBaseVelocity(body, physicsClientId=c), ())
-            joints += p.getJointStatesMultiDof(body, self.joints, physicsClientId=c)  # a joint: position, velocity, ...
-        base = np.array(base).reshape(len(rows), 13)
-        positions = np.fromiter(chain.from_iterable(map(_first, joints)), float, len(rows) * self._position_width)
-        positions = positions.reshape(len(rows), self._position_width)
-        velocities = np.fromiter(chain.from_iterable(map(_second, joints)), float, len(rows) * spec.NUM_DOFS)
-        velocities = velocities.reshape(len(rows), spec.NUM_DOFS)
+        base, positions, velocities = self._read_raw(rows)
         quat, ang = base[:, 3:7], base[:, 10:13]
         com = _rotate(quat, self.humanoids[0].base_com)  # the base frame is the pelvis COM frame
         out.root_pos[rows] = base[:, 0:3] - com - self.offsets[rows]
@@ -324,6 +362,26 @@ class BulletWorld:
         joint_quat[:, self._hinge_bodies, 3] = np.cos(half)
         out.joint_quat[rows] = joint_quat
         return out
+
+    def _read_raw(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """PyBullet's state of humanoids `rows`: base (K, 13) (COM position, quaternion, COM linear and angular
+        velocity), joint positions (K, W) and DoF velocities (K, 28); kept as the last read of those rows."""
+        c = self.client
+        base, joints = [], []  # flat Python lists, made arrays once: per-row array writes cost ~0.1 ms more a step
+        for i in rows.tolist():
+            body = self.humanoids[i].id
+            base += sum(p.getBasePositionAndOrientation(body, physicsClientId=c), ())
+            base += sum(p.getBaseVelocity(body, physicsClientId=c), ())
+            joints += p.getJointStatesMultiDof(body, self.joints, physicsClientId=c)  # a joint: position, velocity, ...
+        base = np.array(base).reshape(len(rows), 13)
+        positions = np.fromiter(chain.from_iterable(map(_first, joints)), float, len(rows) * self._position_width)
+        positions = positions.reshape(len(rows), self._position_width)
+        velocities = np.fromiter(chain.from_iterable(map(_second, joints)), float, len(rows) * spec.NUM_DOFS)
+        velocities = velocities.reshape(len(rows), spec.NUM_DOFS)
+        for kept, read in zip(self._raw, (base, positions, velocities), strict=True):
+            kept[rows] = read
+        self._raw_fresh[rows] = True
+        return base, positions, velocities
 
     def ground_contacts(self, out: np.ndarray | None = None) -> np.ndarray:
         """(N, J) bool: which bodies touch the ground plane, written into `out` when given."""
@@ -343,6 +401,7 @@ class BulletWorld:
         this way follows the saving world within 1e-9 m after 30 random-action steps; a reset from the read-back
         state alone drifts by 0.1 m, as the solver's warm-start caches differ."""
         p.restoreState(fileName=str(path), physicsClientId=self.client)
+        self._raw_fresh[:] = False
 
     def close(self) -> None:
         """Disconnect the client."""

@@ -1,0 +1,122 @@
+"""PyBullet's stable PD for all humanoids of a world in one compiled call, sent as TORQUE_CONTROL.
+
+The law (PyBullet's STABLE_PD_CONTROL, reproduced within 1e-12 by benchmarks/bench_stable_pd.py), per humanoid,
+with q the generalised positions, v the velocities, M and C from mhc.sim.dynamics:
+
+    q_pred = q advanced by dt v (a ball joint's quaternion by its child-frame angular velocity, first order, then
+             normalised)
+    e      = target - q_pred (a ball joint's: the rotation vector of d = q_pred^-1 q_target, taken as PyBullet
+             takes it, with d not normalised: angle 2 acos(d_w), axis d_xyz / sqrt(1 - d_w^2), d negated when
+             d_w < 0; float32 targets are ~1e-7 off unit length, and the atan2 form was then up to 6e-8 rad/s off)
+    a      = (M + dt diag(kd))^-1 (kp e - kd v - C)
+    tau    = clip(kp e - kd (v + dt a), -effort, effort)     (the base's kp = kd = 0)
+
+PyBullet solves this inside each humanoid's setJointMotorControlMultiDofArray call, ~40-48 us a humanoid; here the
+whole batch is one numba loop (Cholesky included), and the torques go out as one TORQUE_CONTROL call a humanoid
+(~2.5 us). It needs the state before every substep: BulletWorld keeps the last read and re-reads what changed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mhc.sim.dynamics import BALL, HINGE, BodyTree, Workspace, _dynamics_one, _inline, _jit, fitted_inertia
+
+
+@_inline
+def _ball_error(positions, c, velocity, k, targets, dt, out):
+    """The rotation vector from the ball joint's predicted rotation to its target, into out[k:k+3] (PyBullet's
+    form: see the module docstring)."""
+    x, y, z, w = positions[c], positions[c + 1], positions[c + 2], positions[c + 3]
+    ox, oy, oz = velocity[k], velocity[k + 1], velocity[k + 2]
+    h = 0.5 * dt
+    px, py = x + h * (w * ox + y * oz - z * oy), y + h * (w * oy - x * oz + z * ox)
+    pz, pw = z + h * (w * oz + x * oy - y * ox), w - h * (x * ox + y * oy + z * oz)
+    norm = np.sqrt(px * px + py * py + pz * pz + pw * pw)
+    px, py, pz, pw = -px / norm, -py / norm, -pz / norm, pw / norm  # the predicted rotation's inverse
+    tx, ty, tz, tw = targets[c], targets[c + 1], targets[c + 2], targets[c + 3]
+    dx = pw * tx + px * tw + py * tz - pz * ty
+    dy = pw * ty - px * tz + py * tw + pz * tx
+    dz = pw * tz + px * ty - py * tx + pz * tw
+    dw = pw * tw - px * tx - py * ty - pz * tz
+    if dw < 0.0:  # the shorter way round
+        dx, dy, dz, dw = -dx, -dy, -dz, -dw
+    dw = min(dw, 1.0)
+    sin_squared = 1.0 - dw * dw
+    scale = 2.0 if sin_squared < 1e-20 else 2.0 * np.arccos(dw) / np.sqrt(sin_squared)
+    out[k], out[k + 1], out[k + 2] = dx * scale, dy * scale, dz * scale
+
+
+@_inline
+def _cholesky_solve(a, b):
+    """Solve a x = b in place (a: symmetric positive definite, overwritten by its Cholesky factor; b: becomes x)."""
+    n = a.shape[0]
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= a[j, k] * a[j, k]
+        a[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= a[i, k] * a[j, k]
+            a[i, j] = s / a[j, j]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= a[i, k] * b[k]
+        b[i] = s / a[i, i]
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, n):
+            s -= a[k, i] * b[k]
+        b[i] = s / a[i, i]
+
+
+@_jit
+def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
+                    inertia, kp, kd, effort, dt, base, positions, dof_vel, targets, torques,
+                    com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6):  # fmt: skip
+    """Stable PD torques (N, 28) of N humanoids toward flat targets (N, W) (the raw positions' layout)."""
+    d = owner.shape[0]
+    velocity, error, rhs = np.empty(d), np.zeros(d), np.empty(d)
+    system, bias = np.empty((d, d)), np.empty(d)
+    for n in range(base.shape[0]):
+        velocity[:6] = base[n, 7:13]
+        velocity[6:] = dof_vel[n]
+        _dynamics_one(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner,
+                      upper, inertia[0], base[n], positions[n], velocity, system, bias,
+                      com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6)  # fmt: skip
+        for link in range(parent.shape[0]):
+            c, k = pos_col[link], vel_col[link]
+            if kind[link] == BALL:
+                _ball_error(positions[n], c, velocity, k, targets[n], dt, error)
+            elif kind[link] == HINGE:
+                error[k] = targets[n, c] - (positions[n, c] + dt * velocity[k])
+        for k in range(d):
+            system[k, k] += dt * kd[k]
+            rhs[k] = kp[k] * error[k] - kd[k] * velocity[k] - bias[k]
+        _cholesky_solve(system, rhs)  # rhs: the accelerations
+        for k in range(6, d):
+            tau = kp[k] * error[k] - kd[k] * (velocity[k] + dt * rhs[k])
+            torques[n, k - 6] = min(max(tau, -effort[k]), effort[k])
+
+
+class BatchedStablePD:
+    """Stable PD torques for every humanoid of a world from its raw state, as PyBullet's STABLE_PD_CONTROL would
+    apply them. kp, kd, effort: per actuated DoF (28,)."""
+
+    def __init__(self, client: int, body: int, kp: np.ndarray, kd: np.ndarray, effort: np.ndarray, dt: float):
+        self.tree = BodyTree.of(client, body)
+        self.inertia = fitted_inertia(client, body, self.tree)
+        pad = lambda x: np.concatenate([np.zeros(6), np.asarray(x, dtype=np.float64)])
+        self.kp, self.kd, self.effort, self.dt = pad(kp), pad(kd), pad(effort), float(dt)
+        self.workspace = Workspace(self.tree)
+
+    def torques(self, base: np.ndarray, positions: np.ndarray, dof_vel: np.ndarray, targets: np.ndarray,
+                out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+        """Torques (N, 28) at raw states (N, 13), (N, W), (N, 28) toward flat targets (N, W)."""
+        out = np.empty((base.shape[0], self.tree.num_velocities - 6)) if out is None else out
+        _stable_pd_many(*self.tree.arrays(), self.inertia, self.kp, self.kd, self.effort, self.dt, base, positions,
+                        dof_vel, np.ascontiguousarray(targets, dtype=np.float64), out, *self.workspace.arrays)  # fmt: skip
+        return out
