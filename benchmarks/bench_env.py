@@ -1,7 +1,8 @@
 """Env throughput vs the bare PyBullet loop, random actions, control steps/s per core.
 
 Two bare loops, each per control step stable PD + stepSimulation per substep and the raw state read (base pose
-and velocity, joint states, contacts) with no env logic:
+and velocity, joint states, contacts) with no env logic, with PyBullet's own stable PD call per humanoid (the
+bare loop is PyBullet's limit; --bare-solver batched gives them the env's batched stable PD instead):
 - replay (ReplayLoop, the reference for env / replay): the env's own PyBullet work replayed, its targets and its
   resets, recorded from an env of N stepping the same random actions, so its humanoids go through the env's
   physics states: upright starts, falls that end at their first touch of the ground;
@@ -23,8 +24,10 @@ and the ratios are medians over the slices. With P = 2 the reference loops run a
 runs one replay alone, and a line gives how fast the P side by side ran per core against it. Then the settled
 loop with one PyBullet client per humanoid instead of all of a worker's humanoids in one client, interleaved the
 same way.
-usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--compiled] [--sizes 1 4 16 64]
-       [--workers 1 2]
+The env computes stable PD as its config does (--solver: batched by default, mhc.sim.stable_pd; bullet: PyBullet's
+call per humanoid, as the bare loops).
+usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--solver batched|bullet]
+       [--bare-solver bullet|batched] [--compiled] [--sizes 1 4 16 64] [--workers 1 2]
 example: python benchmarks/bench_env.py --compiled --sizes 64 --workers 1   (one row, ~1 min)
 """
 
@@ -49,7 +52,7 @@ from mhc.episodes import EpisodeSampler, shard_seeds
 from mhc.ipc import spawn_worker, stop_workers
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
 from mhc.quiet import silenced_output
-from mhc.sim.world import ACTUATORS, BulletWorld, PhysicsConfig, empty_state
+from mhc.sim.world import ACTUATORS, STABLE_PD_SOLVERS, BulletWorld, PhysicsConfig, empty_state
 
 SETTLE_SECONDS = 2.0
 WARMUP_SECONDS = 0.1
@@ -316,6 +319,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--actuator", default="stable_pd", choices=ACTUATORS)
+    parser.add_argument("--solver", default="batched", choices=STABLE_PD_SOLVERS, help="the env's stable PD")
+    parser.add_argument("--bare-solver", default="bullet", choices=STABLE_PD_SOLVERS, help="the bare loops' stable PD")
     parser.add_argument("--compiled", action="store_true", help="the env's post-physics work torch.compile'd")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64], help="N envs per worker")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], choices=[1, 2], help="P worker counts")
@@ -325,15 +330,17 @@ def main() -> None:
     torch.set_num_threads(1)
     mplus = embedded_mplus()
     samplers = [EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
-    physics = PhysicsConfig(actuator=args.actuator)
-    config = EnvConfig(compiled=args.compiled, physics=physics)
+    physics = PhysicsConfig(actuator=args.actuator, stable_pd_solver=args.bare_solver)  # the bare loops'
+    config = EnvConfig(compiled=args.compiled, physics=replace(physics, stable_pd_solver=args.solver))
+    bare_config = replace(config, physics=physics)
     deepmimic, bare = DeepMimicLoop(1.0 / 60.0), {n: BareLoop(n, physics) for n in args.sizes}
     recorded = pickle.dumps(samplers[0])  # the replays' episode source
-    replay = {n: ReplayLoop(n, recorded, config) for n in args.sizes}
+    replay = {n: ReplayLoop(n, recorded, bare_config) for n in args.sizes}
     deepmimic_240 = DeepMimicLoop(1.0 / 240.0)
     steps, elapsed = deepmimic_240.run(args.seconds)
     deepmimic_240.close()
-    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator}, "
+    print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator} "
+          f"(the env's stable PD: {args.solver}; the bare loops': {args.bare_solver}), "
           f"post-physics {'compiled' if args.compiled else 'eager'}; each row interleaves the env, the replay of its "
           f"PyBullet work, the settled bare loop and DeepMimic's env at 60 Hz in 0.5 s slices ({args.seconds:g} s of "
           f"each), ratios are medians over the slices")  # fmt: skip
@@ -349,7 +356,7 @@ def main() -> None:
         # P > 1: P copies of each reference loop side by side, each in its own process, as the env's workers run
         side = LoopWorkers(DeepMimicLoop, (1.0 / 60.0,), workers) if workers > 1 else deepmimic
         for n in args.sizes:
-            replay_side = LoopWorkers(ReplayLoop, (n, recorded, config), workers) if workers > 1 else replay[n]
+            replay_side = LoopWorkers(ReplayLoop, (n, recorded, bare_config), workers) if workers > 1 else replay[n]
             bare_side = LoopWorkers(BareLoop, (n, physics), workers) if workers > 1 else bare[n]
             for mode in modes:
                 env = EnvLoop(build_env(samplers, n, workers, config, mode))
