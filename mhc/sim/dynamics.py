@@ -62,6 +62,7 @@ class BodyTree:
     owner: np.ndarray  # (D,) int: the body each generalised velocity moves
     upper: np.ndarray  # (D, D) bool: owner(j) is owner(k) or one of its ancestors
     inertia_diagonal: np.ndarray  # (B, 3): the simulation's inertias (not the stable PD's: see fitted_inertia)
+    velocity_parent: np.ndarray  # (D,) int: the velocity before each one on its branch of the tree (-1: none)
 
     @property
     def num_velocities(self) -> int:
@@ -88,19 +89,36 @@ class BodyTree:
         for b in range(1, count + 1):
             ancestor[b] |= ancestor[parent[b - 1]]
         matrix = lambda quats: np.array([p.getMatrixFromQuaternion(q) for q in quats]).reshape(-1, 3, 3)
+        vel_col = 6 + np.concatenate([[0], np.cumsum(widths)[:-1]])
         return cls(
-            parent=parent, kind=kind, pos_col=np.concatenate([[0], np.cumsum(pos_widths)[:-1]]),
-            vel_col=6 + np.concatenate([[0], np.cumsum(widths)[:-1]]),
+            parent=parent, kind=kind, pos_col=np.concatenate([[0], np.cumsum(pos_widths)[:-1]]), vel_col=vel_col,
             joint_pos=np.array([i[14] for i in info]), joint_rot=matrix([i[15] for i in info]),
             axis=np.array([i[13] for i in info]), com_pos=np.array([d[3] for d in dynamics]),
             com_rot=matrix([d[4] for d in dynamics]), mass=np.array([d[0] for d in dynamics]), owner=owner,
             upper=ancestor[owner][:, owner].T.copy(), inertia_diagonal=np.array([d[2] for d in dynamics]),
+            velocity_parent=_velocity_parents(parent, widths, vel_col),
         )  # fmt: skip
 
     def arrays(self) -> tuple:
         """The fields, in order, as the kernels take them."""
         return (self.parent, self.kind, self.pos_col, self.vel_col, self.joint_pos, self.joint_rot, self.axis,
                 self.com_pos, self.com_rot, self.mass, self.owner, self.upper)  # fmt: skip
+
+
+def _velocity_parents(parent: np.ndarray, widths: np.ndarray, vel_col: np.ndarray) -> np.ndarray:
+    """Each generalised velocity's predecessor on its branch: the one before it in its joint, else the last one of
+    the nearest ancestor body that has a joint (the base's six form a chain). M is nonzero only between a velocity
+    and its predecessors, so it factors without fill-in along these (mhc.sim.stable_pd)."""
+    out = [-1, 0, 1, 2, 3, 4]
+    for link, width in enumerate(widths):
+        if not width:
+            continue
+        up = parent[link]
+        while up and not widths[up - 1]:
+            up = parent[up - 1]
+        out.append(5 if up == 0 else vel_col[up - 1] + widths[up - 1] - 1)
+        out += [vel_col[link] + i for i in range(width - 1)]
+    return np.array(out)
 
 
 # -- small dense helpers on preallocated arrays (the kernels allocate nothing per humanoid) -----------------------

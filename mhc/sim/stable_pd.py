@@ -12,7 +12,7 @@ with q the generalised positions, v the velocities, M and C from mhc.sim.dynamic
     tau    = clip(kp e - kd (v + dt a), -effort, effort)     (the base's kp = kd = 0)
 
 PyBullet solves this inside each humanoid's setJointMotorControlMultiDofArray call, ~40-48 us a humanoid; here the
-whole batch is one numba loop (Cholesky included), and the torques go out as one TORQUE_CONTROL call a humanoid
+whole batch is one numba loop (the solve included), and the torques go out as one TORQUE_CONTROL call a humanoid
 (~2.5 us). It needs the state before every substep: BulletWorld keeps the last read and re-reads what changed.
 """
 
@@ -48,34 +48,41 @@ def _ball_error(positions, c, velocity, k, targets, dt, out):
 
 
 @_inline
-def _cholesky_solve(a, b):
-    """Solve a x = b in place (a: symmetric positive definite, overwritten by its Cholesky factor; b: becomes x)."""
+def _tree_solve(a, before, b):
+    """Solve a x = b in place for a symmetric positive definite a whose nonzeros lie between each row and its
+    predecessors `before` (the tree's branches): a = L^T L factored without fill-in, leaves first (Featherstone's
+    LTL), a overwritten by L, b by x. ~2.5x fewer operations than a dense Cholesky of the 34 x 34 system."""
     n = a.shape[0]
-    for j in range(n):
-        s = a[j, j]
-        for k in range(j):
-            s -= a[j, k] * a[j, k]
-        a[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = a[i, j]
-            for k in range(j):
-                s -= a[i, k] * a[j, k]
-            a[i, j] = s / a[j, j]
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= a[i, k] * b[k]
-        b[i] = s / a[i, i]
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for k in range(i + 1, n):
-            s -= a[k, i] * b[k]
-        b[i] = s / a[i, i]
+    for k in range(n - 1, -1, -1):
+        a[k, k] = np.sqrt(a[k, k])
+        i = before[k]
+        while i >= 0:
+            a[k, i] /= a[k, k]
+            i = before[i]
+        i = before[k]
+        while i >= 0:
+            j = i
+            while j >= 0:
+                a[i, j] -= a[k, i] * a[k, j]
+                j = before[j]
+            i = before[i]
+    for i in range(n - 1, -1, -1):  # L^T y = b
+        b[i] /= a[i, i]
+        j = before[i]
+        while j >= 0:
+            b[j] -= a[i, j] * b[i]
+            j = before[j]
+    for i in range(n):  # L x = y
+        j = before[i]
+        while j >= 0:
+            b[i] -= a[i, j] * b[j]
+            j = before[j]
+        b[i] /= a[i, i]
 
 
 @_jit
 def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
-                    inertia, kp, kd, effort, dt, base, positions, dof_vel, targets, torques,
+                    inertia, before, kp, kd, effort, dt, base, positions, dof_vel, targets, torques,
                     com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6):  # fmt: skip
     """Stable PD torques (N, 28) of N humanoids toward flat targets (N, W) (the raw positions' layout)."""
     d = owner.shape[0]
@@ -96,7 +103,7 @@ def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, 
         for k in range(d):
             system[k, k] += dt * kd[k]
             rhs[k] = kp[k] * error[k] - kd[k] * velocity[k] - bias[k]
-        _cholesky_solve(system, rhs)  # rhs: the accelerations
+        _tree_solve(system, before, rhs)  # rhs: the accelerations
         for k in range(6, d):
             tau = kp[k] * error[k] - kd[k] * (velocity[k] + dt * rhs[k])
             torques[n, k - 6] = min(max(tau, -effort[k]), effort[k])
@@ -117,6 +124,7 @@ class BatchedStablePD:
                 out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
         """Torques (N, 28) at raw states (N, 13), (N, W), (N, 28) toward flat targets (N, W)."""
         out = np.empty((base.shape[0], self.tree.num_velocities - 6)) if out is None else out
-        _stable_pd_many(*self.tree.arrays(), self.inertia, self.kp, self.kd, self.effort, self.dt, base, positions,
-                        dof_vel, np.ascontiguousarray(targets, dtype=np.float64), out, *self.workspace.arrays)  # fmt: skip
+        _stable_pd_many(*self.tree.arrays(), self.inertia, self.tree.velocity_parent, self.kp, self.kd, self.effort,
+                        self.dt, base, positions, dof_vel, np.ascontiguousarray(targets, dtype=np.float64), out,
+                        *self.workspace.arrays)  # fmt: skip
         return out
