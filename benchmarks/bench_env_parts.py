@@ -1,7 +1,8 @@
 """Where the env's step time goes, and how much of it is refilling caches after the physics.
 
 Steps one in-process env of N envs (compiled kernels) with uniform random actions and times, inside each step,
-the physics (stable PD and the substeps; the stable PD sends also on their own) and each part after it that can run twice without changing anything:
+the physics (stable PD and the substeps; the stable PD work also on its own: PyBullet's sends, or the batched
+stable PD's state re-read, torques and sends) and each part after it that can run twice without changing anything:
 the state read, the contact read, the action kernel and the post-physics kernel (FK, rewards, falls,
 observations). Each of those parts then runs again at once on the same inputs, with warm caches. Also the resets
 (the next episodes started in the envs that ended, their blocks drawn and made ready when due) and the directive
@@ -24,15 +25,20 @@ import pickle
 import statistics
 import time
 from collections import Counter
+from dataclasses import replace
 
 import torch
 from bench_env import BareLoop, EnvLoop, ReplayLoop, embedded_mplus
 
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler
+from mhc.sim.world import STABLE_PD_SOLVERS, PhysicsConfig
 
 PHYSICS = "physics (PD + substeps)"
-STABLE_PD = "  of which stable PD sends"
+STABLE_PD = "  of which stable PD"
+# the batched stable PD's parts (mhc.sim.stable_pd): the state read again before the second substep, the torques
+# for all humanoids, their sends
+BATCHED = {"_refresh_raw": "    state re-read", "torques": "    torques computed", "_send_torques": "    torque sends"}
 TWICE = ("state read", "contact read", "action kernel", "post-physics kernel")
 ONCE = ("resets", "top-ups")
 
@@ -73,16 +79,30 @@ class PartTimer:
         self.again.clear()
 
 
-def time_physics(world, timer: PartTimer) -> None:
-    """Wrap a world's physics step, and the stable PD sends inside it, in timers."""
-    world.step_pd_targets = timer.once(PHYSICS, world.step_pd_targets)
+def time_physics(world, timer: PartTimer, entry: str) -> None:
+    """Wrap a world's physics step (its method `entry`), and the stable PD work inside it, in timers: PyBullet's
+    sends, or the batched stable PD's parts (each also counted in STABLE_PD)."""
+    setattr(world, entry, timer.once(PHYSICS, getattr(world, entry)))
     world._send_stable_pd = timer.once(STABLE_PD, world._send_stable_pd)
+    if world._batched_pd is not None:
+        for attribute, name in BATCHED.items():
+            owner = world._batched_pd if attribute == "torques" else world
+            part = timer.once(name, getattr(owner, attribute))
+            setattr(owner, attribute, lambda *a, _part=part, _name=name: _both(timer, _part, _name, *a))
+
+
+def _both(timer: PartTimer, part, name: str, *args):
+    """part(*args), its time counted under STABLE_PD too."""
+    before = timer.first[name]
+    result = part(*args)
+    timer.first[STABLE_PD] += timer.first[name] - before
+    return result
 
 
 def instrument(env: HumanoidVecEnv, timer: PartTimer) -> None:
     """Wrap the env's physics, reads and kernels in timers (instance attributes, so nothing else changes)."""
     world = env.pool.world
-    time_physics(world, timer)
+    time_physics(world, timer, "step_flat")
     world.read_state = timer.twice("state read", world.read_state)
     world.ground_contacts = timer.twice("contact read", world.ground_contacts)
     env._start_next = timer.once("resets", env._start_next)
@@ -97,32 +117,38 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=64, help="envs")
     parser.add_argument("--seconds", type=float, default=3.0, help="seconds of stepping a round")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--solver", default="batched", choices=STABLE_PD_SOLVERS, help="the env's stable PD (the bare "
+                        "loops keep PyBullet's)")  # fmt: skip
     args = parser.parse_args()
     if args.n < 1:
         parser.error(f"--n must be at least 1, got {args.n}")
     torch.set_num_threads(1)
     mplus = embedded_mplus()
-    env = HumanoidVecEnv(args.n, EpisodeSampler(mplus, p_fallen=0.0, seed=0), EnvConfig(compiled=True))
+    bare = PhysicsConfig(stable_pd_solver="bullet")
+    config = EnvConfig(compiled=True, physics=replace(bare, stable_pd_solver=args.solver))
+    env = HumanoidVecEnv(args.n, EpisodeSampler(mplus, p_fallen=0.0, seed=0), config)
     loop = EnvLoop(env)  # compiles the kernels
     timer = PartTimer()
     instrument(env, timer)
     sampler = EpisodeSampler(mplus, p_fallen=0.0, seed=0)
     references = {
-        "replay": ReplayLoop(args.n, pickle.dumps(sampler), env.config),
-        "settled": BareLoop(args.n, env.config.physics),
+        "replay": ReplayLoop(args.n, pickle.dumps(sampler), replace(config, physics=bare)),
+        "settled": BareLoop(args.n, bare),
     }
     reference_timers = {name: PartTimer() for name in references}
     for name, reference in references.items():
         world = reference.world if name == "replay" else reference.worlds[0]
-        time_physics(world, reference_timers[name])
+        time_physics(world, reference_timers[name], "step_pd_targets")
     rows: dict[str, list[float]] = {}
     for _ in range(args.rounds):
         timer.reset()
         env_steps, env_seconds = loop.run(args.seconds)
         steps = env_steps // args.n
         ms = lambda seconds, count: 1e3 * seconds / count
-        in_parts = sum(timer.first.values()) - timer.first[STABLE_PD] + sum(timer.again.values())
-        figures = {f"{name} first": ms(timer.first[name], steps) for name in (PHYSICS, STABLE_PD, *TWICE, *ONCE)}
+        inside = timer.first[STABLE_PD] + sum(timer.first[name] for name in BATCHED.values())
+        in_parts = sum(timer.first.values()) - inside + sum(timer.again.values())
+        parts = (PHYSICS, STABLE_PD, *BATCHED.values(), *TWICE, *ONCE)
+        figures = {f"{name} first": ms(timer.first[name], steps) for name in parts}
         figures.update({f"{name} again": ms(timer.again[name], steps) for name in TWICE})
         figures["rest"] = ms(env_seconds - in_parts, steps)
         figures["step"] = ms(env_seconds - sum(timer.again.values()), steps)
@@ -143,7 +169,11 @@ def main() -> None:
           f"rounds of {args.seconds:g} s (the env's step without the repeated runs)")  # fmt: skip
     print(f"{'part':<26} {'in the step':>12} {'again at once':>14} {'ratio':>6}")
     print(f"{PHYSICS:<26} {median[f'{PHYSICS} first']:>12.2f}")
-    print(f"{STABLE_PD:<26} {median[f'{STABLE_PD} first']:>12.2f}")
+    print(f"{STABLE_PD + (' (batched)' if args.solver == 'batched' else ' sends'):<26} "
+          f"{median[f'{STABLE_PD} first']:>12.2f}")  # fmt: skip
+    if args.solver == "batched":
+        for name in BATCHED.values():
+            print(f"{name:<26} {median[f'{name} first']:>12.2f}")
     for name in TWICE:
         first, again = median[f"{name} first"], median[f"{name} again"]
         print(f"{name:<26} {first:>12.2f} {again:>14.2f} {first / again:>6.2f}")

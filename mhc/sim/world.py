@@ -260,16 +260,23 @@ class BulletWorld:
         """The substeps with stable PD computed for all humanoids at once (mhc.sim.stable_pd) from their state
         before each substep: the last read where it is still fresh (after a control step, the caller's read),
         read again where not (after the first substep, all of them)."""
-        c = self.client
         for _ in range(self.config.substeps):
-            stale = np.flatnonzero(~self._raw_fresh)
-            if len(stale):
-                self._read_raw(stale)
-            torques = self._batched_pd.torques(*self._raw, flat, self._torques)
-            for h, row in zip(self.humanoids, torques.tolist(), strict=True):
-                p.setJointMotorControlMultiDofArray(h.id, self.joints, p.TORQUE_CONTROL, forces=self._cut_dofs(row),
-                                                    physicsClientId=c)  # fmt: skip
+            self._refresh_raw()
+            self._send_torques(self._batched_pd.torques(*self._raw, flat, self._torques))
             self._step_simulation()
+
+    def _refresh_raw(self) -> None:
+        """Read again the humanoids whose last raw read is stale."""
+        stale = np.flatnonzero(~self._raw_fresh)
+        if len(stale):
+            self._read_raw(stale)
+
+    def _send_torques(self, torques: np.ndarray) -> None:
+        """Torques (N, 28) for the next substep, one TORQUE_CONTROL call a humanoid (~2.5 us each)."""
+        c = self.client
+        for h, row in zip(self.humanoids, torques.tolist(), strict=True):
+            p.setJointMotorControlMultiDofArray(h.id, self.joints, p.TORQUE_CONTROL, forces=self._cut_dofs(row),
+                                                physicsClientId=c)  # fmt: skip
 
     def _send_stable_pd(self, targets: list) -> None:
         """Stable PD toward per-humanoid targets for the next substep. Measured here, a call costs ~40-48 us a
