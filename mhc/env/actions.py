@@ -85,8 +85,9 @@ def _per_dof(attribute: str) -> torch.Tensor:
 class TorqueEstimate:
     """|τ|_1 (N,) of the PD law τ = clip(kp e - kd q̇, ±effort) (ball joints: e = log(q⁻¹ q_target), child frame).
 
-    PyBullet reports zero applied torque under stable PD, so the energy cost uses this explicit-PD estimate of
-    the state after the step."""
+    PyBullet reports zero applied torque under its own stable PD and under the servo, so there the energy cost
+    uses this explicit-PD estimate of the state after the step; under the batched stable PD (the default) it uses
+    the torques applied (mhc.sim.world.BulletWorld.torque_l1)."""
 
     def __init__(self, gain_scale: float = 1.0):
         self.kp, self.kd = _per_dof("kp") * gain_scale, _per_dof("kd") * gain_scale

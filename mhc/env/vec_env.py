@@ -100,17 +100,20 @@ def observation(frames, look, rows, t, horizon: int) -> torch.Tensor:
 
 
 def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev_action, target_quat,
-                  terminate_on_fall, torque_estimate: TorqueEstimate, horizon: int) -> dict[str, torch.Tensor]:
+                  terminate_on_fall, torque_estimate: TorqueEstimate, horizon: int,
+                  torque_l1: torch.Tensor | None = None) -> dict[str, torch.Tensor]:  # fmt: skip
     """Every env's work after the physics, as one pure function of tensors (so torch.compile can fuse it):
-    frames of the state (FK), blow-ups, tracking terms, torque estimate, energy, reward without style, falls,
-    and the observations. state: state_tensors of the pool's state; t: each env's time after the step."""
+    frames of the state (FK), blow-ups, tracking terms, energy (from the applied |tau|_1 torque_l1 (N,) where the
+    physics reports it, else the PD-law estimate), reward without style, falls, and the observations. state:
+    state_tensors of the pool's state; t: each env's time after the step."""
     rows = torch.arange(t.shape[0])
     target, given = directive[rows, t], mask[rows, t]
     frames = frames_from_tensors(*state)
     invalid = detect_blowup(frames)
     frames = torch.where(invalid[:, None], target, frames)  # keep NaN out of every kernel below; reset, dropped
     tracking = compute_tracking_reward(frames, target, given)
-    torque = torque_estimate(target_quat, state[4], state[5])
+    torque = torque_estimate(target_quat, state[4], state[5]) if torque_l1 is None else torque_l1
+    torque = torch.where(invalid, 0.0, torque)  # a blown-up env's torques are not trained on either
     energy = compute_energy_cost(action, prev_action, torque)
     return {
         "frames": frames, "obs": observation(frames, look, rows, t, horizon),
@@ -287,9 +290,10 @@ class HumanoidVecEnv:
             # would be within TOP_UP_AHEAD steps
             self._write_ahead(torch.nonzero(self._due_within(TOP_UP_AHEAD)).squeeze(1))
         contacts = torch.from_numpy(self.pool.contacts.copy())
+        applied = torch.from_numpy(self.pool.torque_l1).float() if self.pool.reports_torques else None
         out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
                         self.mask, self.look, self.t, action, self.prev_action, target_quat, self.terminate_on_fall,
-                        self.torque, self.config.horizon)  # fmt: skip
+                        self.torque, self.config.horizon, applied)  # fmt: skip
         self.frames, self.prev_action = out.pop("frames"), action
         fall, invalid = out["fall"], out["invalid"]
         timeout = self.t >= self.last_frame

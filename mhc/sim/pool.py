@@ -24,6 +24,7 @@ def _buffer_shapes(n: int) -> dict[str, tuple[tuple[int, ...], type]]:
     shapes["targets"] = ((n, len(pd_target_sources())), np.float64)
     shapes["reset_flag"] = ((n,), np.bool_)
     shapes["contacts"] = ((n, spec.NUM_BODIES), np.bool_)
+    shapes["torque_l1"] = ((n,), np.float64)
     return shapes
 
 
@@ -47,8 +48,10 @@ def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> 
         return world
     elif command == "step":
         world.step_flat(buffers.arrays["targets"][rows])
+        buffers.arrays["torque_l1"][rows] = world.torque_l1
     elif command == "limp":
         world.step_flat(None)
+        buffers.arrays["torque_l1"][rows] = world.torque_l1
     elif command.startswith("save:"):
         world.save_snapshot(command[5:])
     elif command.startswith("restore:"):
@@ -99,6 +102,8 @@ class PhysicsPool:
                 self.conns.append(conn)
         self.state = self.buffers.state("state")
         self.contacts = self.buffers.arrays["contacts"]
+        self.torque_l1 = self.buffers.arrays["torque_l1"]  # see BulletWorld.torque_l1
+        self.reports_torques = config.actuator == "stable_pd" and config.stable_pd_solver == "batched"
 
     def _run(self, command: str | list[str]) -> None:
         """Send one command to every worker (or one per worker, from a list) and wait for all of them."""
@@ -132,7 +137,7 @@ class PhysicsPool:
 
     def step(self, targets: np.ndarray | None) -> None:
         """One control step of every env toward flat targets (N, W) (mhc.sim.world.pd_target_sources); None: no
-        torques. Updates state, contacts."""
+        torques. Updates state, contacts and torque_l1."""
         if targets is None:
             self._run("limp")
         else:

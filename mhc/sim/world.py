@@ -162,6 +162,10 @@ class BulletWorld:
         self._raw = (np.zeros((n, 13)), np.zeros((n, self._position_width)), np.zeros((n, spec.NUM_DOFS)))
         self._raw_fresh = np.zeros(n, dtype=bool)
         self._torques = np.zeros((n, spec.NUM_DOFS))
+        # |tau|_1 of each humanoid over the last control step (the mean over its substeps), for the energy cost:
+        # known under the batched stable PD (the torques it sends); NaN under PyBullet's own stable PD and the servo,
+        # which report zero applied torque
+        self.torque_l1 = np.full(n, np.nan)
 
     def _disable_cross_collisions(self) -> None:
         """Humanoids collide with the plane only: group 2 / mask 1 against the plane's group 1 / mask 2 (Bullet
@@ -245,6 +249,7 @@ class BulletWorld:
         if targets is not None and self._batched_pd is not None:
             self._step_batched_pd(np.array([list(chain.from_iterable(t)) for t in targets]))
             return
+        self.torque_l1[:] = 0.0 if targets is None else np.nan
         if self.config.actuator == "servo":
             self._send_servo_targets(targets)
         for _ in range(self.config.substeps):
@@ -260,10 +265,14 @@ class BulletWorld:
         """The substeps with stable PD computed for all humanoids at once (mhc.sim.stable_pd) from their state
         before each substep: the last read where it is still fresh (after a control step, the caller's read),
         read again where not (after the first substep, all of them)."""
+        total = np.zeros(len(self.humanoids))
         for _ in range(self.config.substeps):
             self._refresh_raw()
-            self._send_torques(self._batched_pd.torques(*self._raw, flat, self._torques))
+            torques = self._batched_pd.torques(*self._raw, flat, self._torques)
+            self._send_torques(torques)
+            total += np.abs(torques).sum(1)
             self._step_simulation()
+        self.torque_l1[:] = total / self.config.substeps
 
     def _refresh_raw(self) -> None:
         """Read again the humanoids whose last raw read is stale."""

@@ -33,7 +33,7 @@ from mhc.kinematics import dof_to_joint_quat
 from mhc.layout import LAYOUT
 from mhc.masks import preset_mask
 from mhc.rotations import heading_angle
-from mhc.sim.world import BulletWorld, frames_from_state
+from mhc.sim.world import BulletWorld, PhysicsConfig, frames_from_state
 from tests.conftest import REPO
 
 KNEE = list(spec.dof_names()).index("right_knee")
@@ -271,6 +271,28 @@ def test_env_starts_at_the_episode_state_and_ends_a_limp_fall(deepmimic_dataset)
             if done.any():
                 break
         assert falls == 1 and torch.isfinite(reward).all()
+
+
+@pytest.mark.parametrize("solver", ["batched", "bullet"])
+def test_the_energy_cost_uses_the_applied_torques_where_the_physics_knows_them(deepmimic_dataset, solver):
+    """Under the batched stable PD the energy's |tau|_1 is the world's applied torque (mhc.sim.world); under
+    PyBullet's own call, which reports none, the PD-law estimate of the state after the step."""
+    walk = deepmimic_dataset.get("humanoid3d_walk")
+    config = EnvConfig(physics=PhysicsConfig(stable_pd_solver=solver))
+    with HumanoidVecEnv(2, FixedEpisodes(_episodes(walk, length=60)), config) as env:
+        env.reset()
+        action = torch.rand(2, 28, generator=torch.Generator().manual_seed(0)) * 2 - 1
+        _, _, _, info = env.step(action)
+        state = env.pool.state
+        estimate = env.torque(env.actions.to_pd_targets(action)[0], torch.from_numpy(state.joint_quat).float(),
+                              torch.from_numpy(state.dof_vel).float())  # fmt: skip
+        applied = torch.from_numpy(env.pool.torque_l1).float()
+        expected = applied if solver == "batched" else estimate
+        assert torch.allclose(info["torque_l1"], expected)
+        if solver == "batched":  # the two differ, so the test tells them apart
+            assert (applied - estimate).abs().max() > 1.0
+        energy = 0.01 * action.abs().sum(-1) + 0.0002 * expected
+        assert torch.allclose(info["energy"], energy)
 
 
 @pytest.mark.parametrize(("field", "value", "message"), [

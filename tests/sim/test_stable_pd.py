@@ -112,3 +112,31 @@ def test_worlds_with_either_solver_step_alike_for_several_control_steps(deepmimi
 def test_an_unknown_stable_pd_solver_is_refused():
     with pytest.raises(ValueError, match="stable_pd_solver must be one of batched, bullet"):
         PhysicsConfig(stable_pd_solver="gpu")
+
+
+def test_the_world_reports_the_mean_applied_torque_over_a_control_steps_substeps(deepmimic_dataset):
+    """torque_l1 is the mean over the two substeps of each humanoid's |tau|_1, each substep's torques from its own
+    state: recomputed here on a twin world stepped by PyBullet's own stable PD (the same physics, test above).
+    Under PyBullet's own stable PD the world knows no torques (NaN); limp, none are applied (0)."""
+    walk = deepmimic_dataset.get("humanoid3d_walk").frames
+    ours, twin = BulletWorld(3), BulletWorld(3, PhysicsConfig(stable_pd_solver="bullet"))
+    try:
+        for world in (ours, twin):
+            world.reset_many([0, 1, 2], state_from_frames(walk[[4, 14, 24]]), [0, 1, 2])
+        flat = ActionMap("zero").to_pd_targets(torch.rand(3, 28, generator=torch.Generator().manual_seed(4)) * 2 - 1)
+        flat = flat[1].double().numpy()
+        ours.step_flat(flat)
+        expected = np.zeros(3)
+        for _ in range(2):
+            raw = twin._read_raw(np.arange(3))
+            expected += np.abs(ours._batched_pd.torques(*raw, flat)).sum(1) / 2
+            twin._send_stable_pd(twin.cut_targets(flat))
+            p.stepSimulation(physicsClientId=twin.client)
+        assert np.abs(ours.torque_l1 - expected).max() < 1e-6 * expected.max()
+        twin.step_flat(flat)
+        assert np.isnan(twin.torque_l1).all()
+        ours.step_flat(None)
+        assert (ours.torque_l1 == 0.0).all()
+    finally:
+        ours.close()
+        twin.close()
