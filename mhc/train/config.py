@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from mhc.sim.world import ACTUATORS, PhysicsConfig
+from mhc.sim.world import ACTUATORS, STABLE_PD_SOLVERS, PhysicsConfig
 
 
 @dataclass
@@ -34,7 +34,9 @@ class EnvSection:
     starting from a fallen pose; masks: sample the paper's masks (off = always the `full` preset); p_joint_mask:
     share of masks with joint-level masking; piece_min/max: directive piece lengths in frames; actuator,
     solver_iterations: the physics' (mhc.sim.world.PhysicsConfig), kept with the checkpoint so evaluation and
-    playback run the controller in the physics it was trained in; compiled: the env's post-physics work as one
+    playback run the controller in the physics it was trained in; stable_pd_solver: who computes stable PD
+    ("batched": all humanoids in one compiled call, the energy cost from the applied torques; "bullet": PyBullet's
+    call per humanoid, the same physics within 1e-9, the energy from the PD-law estimate); compiled: the env's post-physics work as one
     torch.compile'd kernel (EnvConfig.compiled: ~7 s to compile from the disk cache, ~50 s the first time)."""
 
     envs_per_worker: int = 32
@@ -48,12 +50,14 @@ class EnvSection:
     piece_min: int = 120
     piece_max: int = 240
     actuator: str = "stable_pd"
+    stable_pd_solver: str = "batched"
     solver_iterations: int = 10
     compiled: bool = False
 
     def physics(self) -> PhysicsConfig:
         """The physics settings of this env section."""
-        return PhysicsConfig(solver_iterations=self.solver_iterations, actuator=self.actuator)
+        return PhysicsConfig(solver_iterations=self.solver_iterations, actuator=self.actuator,
+                             stable_pd_solver=self.stable_pd_solver)  # fmt: skip
 
 
 @dataclass
@@ -229,6 +233,9 @@ def _check(config: TrainConfig) -> None:
         problems.append("amp.window must be at least 2")
     if config.env.actuator not in ACTUATORS:
         problems.append(f"env.actuator must be one of {', '.join(ACTUATORS)}, got {config.env.actuator!r}")
+    if config.env.stable_pd_solver not in STABLE_PD_SOLVERS:
+        problems.append(f"env.stable_pd_solver must be one of {', '.join(STABLE_PD_SOLVERS)}, got "
+                        f"{config.env.stable_pd_solver!r}")  # fmt: skip
     if config.env.solver_iterations < 1:
         problems.append("env.solver_iterations must be at least 1")
     if config.run.device not in ("cpu", "cuda", "auto"):

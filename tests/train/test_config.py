@@ -34,6 +34,10 @@ def test_unknown_keys_and_wrong_types_name_the_file_and_key(tmp_path):
         load_config(None, {"env.actuator": "torque"})
     servo = load_config(None, {"env.actuator": "servo", "env.solver_iterations": 20}).env.physics()
     assert (servo.actuator, servo.solver_iterations) == ("servo", 20)
+    with pytest.raises(ValueError, match="env.stable_pd_solver must be one of batched, bullet, got 'gpu'"):
+        load_config(None, {"env.stable_pd_solver": "gpu"})
+    assert load_config(None, {"env.stable_pd_solver": "bullet"}).env.physics().stable_pd_solver == "bullet"
+    assert load_config(None).env.physics().stable_pd_solver == "batched"
 
 
 def test_the_configured_physics_reaches_the_env_and_goes_with_the_checkpoint(tmp_path):
