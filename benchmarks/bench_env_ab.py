@@ -1,8 +1,8 @@
 """This checkout's env against another commit's, measured in one process: the other commit's `mhc` package is
 imported under another name (mhc_before), and the two envs and the bare loop alternate in 0.5 s slices, so all
 three share the machine's moments. The bare loop is bench_env.ReplayLoop, this checkout's env's PyBullet work
-replayed with no env logic (stops 17 and 18 measured against the settled bench_env.BareLoop, which flatters the
-env). Separate bench_env runs here drift by 10 % and more, and the env / bare ratio itself moves with the
+replayed with no env logic, with PyBullet's own stable PD call as in bench_env.py, whatever the envs use (stops 17
+and 18 measured against the settled bench_env.BareLoop, which flatters the env). Separate bench_env runs here drift by 10 % and more, and the env / bare ratio itself moves with the
 machine's state (P = 1, N = 64 against the settled loop: 0.78 one day, 0.84-0.92 another, for the same code), so
 a change to the env is measured this way.
 
@@ -40,6 +40,7 @@ from mhc.augment import MPlus, build_pairs
 from mhc.env.vec_env import EnvConfig
 from mhc.episodes import EpisodeSampler, shard_seeds
 from mhc.prepare import expand_inputs, prepare, resolve_manifest
+from mhc.sim.world import PhysicsConfig
 
 REPO = Path(__file__).resolve().parent.parent
 BEFORE = "mhc_before"
@@ -115,7 +116,8 @@ def main() -> None:
         sys.path.insert(0, scratch)  # spawned workers get this path too
         workers = 2 if args.mode == "sharded" else 1
         mplus = MPlus(dataset, build_pairs(dataset, 64))
-        replay = (args.n, pickle.dumps(EpisodeSampler(mplus, p_fallen=0.0, seed=0)), EnvConfig())
+        bare_physics = PhysicsConfig(stable_pd_solver="bullet")
+        replay = (args.n, pickle.dumps(EpisodeSampler(mplus, p_fallen=0.0, seed=0)), EnvConfig(physics=bare_physics))
         bare = LoopWorkers(ReplayLoop, replay, 2) if workers == 2 else ReplayLoop(*replay)
         packages = {"this": "mhc", "before": BEFORE}
         first = [name for name in packages if args.order.startswith(name)]
