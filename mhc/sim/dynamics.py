@@ -14,17 +14,16 @@ DoF velocities (28,).
 The algorithm: composite rigid bodies for M (each velocity's column pushes on the composite inertia of the body it
 moves and everything below) and recursive Newton-Euler with zero joint accelerations for C.
 
-Two ways PyBullet's M and C depart from rigid-body dynamics, both reproduced (benchmarks/bench_stable_pd.py found
-them; tests/sim/test_stable_pd.py checks M and C against PyBullet's calculateMassMatrix and
-calculateInverseDynamics):
+Two ways PyBullet's M and C depart from rigid-body dynamics, both reproduced (found in stop 20, docs/architecture.md;
+tests/sim/test_stable_pd.py checks M and C against PyBullet's calculateMassMatrix and calculateInverseDynamics):
 - its rotational inertias are not the link inertias the simulation uses: they are fitted here, once per model,
   from PyBullet's own mass matrices at a few poses (for bodies welded to their parent the fit is not unique, M is);
 - its bias forces take the base's velocity-product term as v x (R omega), R the base orientation, where rigid-body
   dynamics has v x omega.
 
-Why numba: the same algorithm as torch ops (batched over humanoids, torch.compile'd) ran 0.66-0.8 ms a substep at
-N = 64, three quarters of it allocating and freeing its ~1,000 intermediate buffers, and took 35-100 s to
-compile; as plain loops it allocates nothing per humanoid.
+Why numba: the same algorithm as torch ops (batched over humanoids, torch.compile'd) ran 0.66-1.3 ms a substep at
+N = 64, a quarter of it in the kernels and most of the rest allocating and freeing its ~1,000 intermediate
+buffers, and took 35-116 s to compile; as plain loops it allocates nothing per humanoid (0.37 ms).
 """
 
 from __future__ import annotations
@@ -39,8 +38,10 @@ FIXED, BALL, HINGE = 0, 1, 2
 _KIND = {p.JOINT_SPHERICAL: BALL, p.JOINT_REVOLUTE: HINGE}
 GRAVITY = 9.81
 _INERTIA_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
-_jit = numba.njit(cache=True, error_model="numpy")
-_inline = numba.njit(cache=True, error_model="numpy", inline="always")
+# error_model numpy: a blown-up state gives NaN, not an exception (the env detects and resets it); helpers inlined:
+# called, each array view they take costs two atomic reference counts (58 % of the time before)
+compiled = numba.njit(cache=True, error_model="numpy")
+compiled_inline = numba.njit(cache=True, error_model="numpy", inline="always")
 
 
 @dataclass(frozen=True)
@@ -124,14 +125,14 @@ def _velocity_parents(parent: np.ndarray, widths: np.ndarray, vel_col: np.ndarra
 # -- small dense helpers on preallocated arrays (the kernels allocate nothing per humanoid) -----------------------
 
 
-@_inline
+@compiled_inline
 def _quat_matrix(x, y, z, w, out):
     out[0, 0], out[0, 1], out[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
     out[1, 0], out[1, 1], out[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     out[2, 0], out[2, 1], out[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
 
 
-@_inline
+@compiled_inline
 def _axis_angle_matrix(axis, angle, out):
     s, c = np.sin(angle), np.cos(angle)
     x, y, z = axis[0], axis[1], axis[2]
@@ -141,28 +142,28 @@ def _axis_angle_matrix(axis, angle, out):
     out[2, 0], out[2, 1], out[2, 2] = t * x * z - s * y, t * y * z + s * x, c + t * z * z
 
 
-@_inline
+@compiled_inline
 def _matmul(a, b, out):
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@_inline
+@compiled_inline
 def _matvec(m, v, out):
     """out = m v."""
     for i in range(3):
         out[i] = m[i, 0] * v[0] + m[i, 1] * v[1] + m[i, 2] * v[2]
 
 
-@_inline
+@compiled_inline
 def _matvec_add(m, v, base, out):
     """out = base + m v."""
     for i in range(3):
         out[i] = base[i] + m[i, 0] * v[0] + m[i, 1] * v[1] + m[i, 2] * v[2]
 
 
-@_inline
+@compiled_inline
 def _cross_add(a, b, out, sign):
     """out += sign (a x b)."""
     out[0] += sign * (a[1] * b[2] - a[2] * b[1])
@@ -170,7 +171,7 @@ def _cross_add(a, b, out, sign):
     out[2] += sign * (a[0] * b[1] - a[1] * b[0])
 
 
-@_inline
+@compiled_inline
 def _inertia_times(rot, h, m, w, u, out):
     """The spatial inertia (rot, first moment h, mass m) applied to the motion (w; u): (rot w + h x u; m u - h x w)."""
     _matvec(rot, w, out[:3])
@@ -192,8 +193,8 @@ class Workspace:
         )  # fmt: skip
 
 
-@_jit
-def _dynamics_one(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
+@compiled
+def dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
                   inertia, base, positions, velocity, mass_out, bias_out,
                   com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6):  # fmt: skip
     """M (D, D) and C (D,) of one humanoid into mass_out, bias_out; velocity (D,) = base linear, angular, DoFs."""
@@ -265,7 +266,7 @@ def _dynamics_one(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, co
                 mass_out[k, j] = 0.0
 
 
-@_jit
+@compiled
 def _bias(parent, kind, vel_col, mass, owner, s, h, rot, base, velocity, vel, acc, force, f6, bias_out):
     """C: recursive Newton-Euler at zero joint accelerations, gravity as an upward acceleration of the base."""
     links, bodies, d = parent.shape[0], mass.shape[0], owner.shape[0]
@@ -311,7 +312,7 @@ def _bias(parent, kind, vel_col, mass, owner, s, h, rot, base, velocity, vel, ac
         bias_out[k] = value
 
 
-@_jit
+@compiled
 def _dynamics_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
                    inertia, base, positions, dof_vel, mass_out, bias_out, *work):  # fmt: skip
     d = owner.shape[0]
@@ -319,7 +320,7 @@ def _dynamics_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, c
     for n in range(base.shape[0]):
         velocity[:6] = base[n, 7:13]
         velocity[6:] = dof_vel[n]
-        _dynamics_one(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner,
+        dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner,
                       upper, inertia[n % inertia.shape[0]], base[n], positions[n], velocity, mass_out[n],
                       bias_out[n], *work)  # fmt: skip
 

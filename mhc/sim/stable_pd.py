@@ -1,6 +1,7 @@
 """PyBullet's stable PD for all humanoids of a world in one compiled call, sent as TORQUE_CONTROL.
 
-The law (PyBullet's STABLE_PD_CONTROL, reproduced within 1e-12 by benchmarks/bench_stable_pd.py), per humanoid,
+The law (PyBullet's STABLE_PD_CONTROL; a substep within 1.2e-12 of PyBullet's from the same state, checked by
+tests/sim/test_stable_pd.py and benchmarks/bench_stable_pd.py), per humanoid,
 with q the generalised positions, v the velocities, M and C from mhc.sim.dynamics:
 
     q_pred = q advanced by dt v (a ball joint's quaternion by its child-frame angular velocity, first order, then
@@ -20,10 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from mhc.sim.dynamics import BALL, HINGE, BodyTree, Workspace, _dynamics_one, _inline, _jit, fitted_inertia
+from mhc.sim.dynamics import BALL, HINGE, BodyTree, Workspace, compiled, compiled_inline, dynamics_into, fitted_inertia
 
 
-@_inline
+@compiled_inline
 def _ball_error(positions, c, velocity, k, targets, dt, out):
     """The rotation vector from the ball joint's predicted rotation to its target, into out[k:k+3] (PyBullet's
     form: see the module docstring)."""
@@ -47,7 +48,7 @@ def _ball_error(positions, c, velocity, k, targets, dt, out):
     out[k], out[k + 1], out[k + 2] = dx * scale, dy * scale, dz * scale
 
 
-@_inline
+@compiled_inline
 def _tree_solve(a, before, b):
     """Solve a x = b in place for a symmetric positive definite a whose nonzeros lie between each row and its
     predecessors `before` (the tree's branches): a = L^T L factored without fill-in, leaves first (Featherstone's
@@ -80,7 +81,7 @@ def _tree_solve(a, before, b):
         b[i] /= a[i, i]
 
 
-@_jit
+@compiled
 def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
                     inertia, before, kp, kd, effort, dt, base, positions, dof_vel, targets, torques,
                     com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6):  # fmt: skip
@@ -91,7 +92,7 @@ def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, 
     for n in range(base.shape[0]):
         velocity[:6] = base[n, 7:13]
         velocity[6:] = dof_vel[n]
-        _dynamics_one(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner,
+        dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner,
                       upper, inertia[0], base[n], positions[n], velocity, system, bias,
                       com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6)  # fmt: skip
         for link in range(parent.shape[0]):
@@ -104,9 +105,13 @@ def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, 
             system[k, k] += dt * kd[k]
             rhs[k] = kp[k] * error[k] - kd[k] * velocity[k] - bias[k]
         _tree_solve(system, before, rhs)  # rhs: the accelerations
+        finite = True
         for k in range(6, d):
             tau = kp[k] * error[k] - kd[k] * (velocity[k] + dt * rhs[k])
             torques[n, k - 6] = min(max(tau, -effort[k]), effort[k])
+            finite = finite and np.isfinite(tau)
+        if not finite:  # a blown-up humanoid (the env resets it after the step) gets no torque, not NaN
+            torques[n, :] = 0.0
 
 
 class BatchedStablePD:

@@ -140,3 +140,20 @@ def test_the_world_reports_the_mean_applied_torque_over_a_control_steps_substeps
     finally:
         ours.close()
         twin.close()
+
+
+def test_a_blown_up_humanoid_gets_no_torque_and_the_others_theirs():
+    """A non-finite state (a blow-up, which the env resets after the step) gives that humanoid zero torques, not
+    NaN sent to PyBullet; the other humanoids' torques are what they are alone."""
+    world = BulletWorld(3)
+    try:
+        pd = world._batched_pd
+        base, positions, dof_vel = random_states(pd.tree, 3, seed=9, speed=1.0)
+        flat = world.flat_targets(np.tile([0.0, 0.0, 0.0, 1.0], (3, 15, 1)))
+        alone = pd.torques(base, positions, dof_vel, flat)
+        base[1, 7], dof_vel[1, 4] = np.nan, np.inf
+        torques = pd.torques(base, positions, dof_vel, flat)
+        assert (torques[1] == 0.0).all()
+        assert np.array_equal(torques[[0, 2]], alone[[0, 2]]) and np.abs(alone[1]).max() > 1.0
+    finally:
+        world.close()
