@@ -127,6 +127,7 @@ class ReplayLoop:
         while time.perf_counter() - start < seconds:
             if self.next == len(self.steps):
                 p.restoreState(self.start, physicsClientId=world.client)
+                world.state_changed()
                 self.next = 0
             targets, resets = self.steps[self.next]
             self.next += 1

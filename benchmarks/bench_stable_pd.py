@@ -46,14 +46,14 @@ def along_the_walk(walk) -> tuple[int, float, float]:
             # step from a saved state and from it restored differed by 0.019 rad/s once the walk had fallen)
             saved = p.saveState(physicsClientId=c)
             p.restoreState(saved, physicsClientId=c)
-            world._raw_fresh[:] = False
+            world.state_changed()
             world.step_flat(flat)
             ours = joint_state(world)
             p.restoreState(saved, physicsClientId=c)
-            world._raw_fresh[:] = False
+            world.state_changed()
             world._send_stable_pd(world.cut_targets(flat))
             p.stepSimulation(physicsClientId=c)
-            world._raw_fresh[:] = False
+            world.state_changed()
             difference = float(np.abs(joint_state(world) - ours).max())
             first, worst = (difference, worst) if steps == 0 else (first, max(worst, difference))
             p.removeState(saved, physicsClientId=c)

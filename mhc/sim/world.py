@@ -1,7 +1,10 @@
 """One PyBullet client holding a ground plane and N humanoids that do not collide with each other.
 
-Control: STABLE_PD_CONTROL toward per-joint targets (quaternions for spherical joints, angles for hinges),
-re-sent before every physics step (sent once, PyBullet drops it after the step and the humanoid goes limp).
+Control: stable PD toward per-joint targets (quaternions for spherical joints, angles for hinges), re-sent before
+every physics step (sent once, PyBullet drops it after the step and the humanoid goes limp): by default computed
+for all humanoids at once from their state and sent as torques (mhc.sim.stable_pd), else PyBullet's
+STABLE_PD_CONTROL call per humanoid. The batched way keeps the world's last state read: whoever changes PyBullet's
+state past the world's own methods (p.restoreState, say) calls state_changed().
 All state goes in and out as numpy arrays (N, ...) so the env can batch the rest in torch.
 """
 
@@ -259,6 +262,10 @@ class BulletWorld:
 
     def _step_simulation(self) -> None:
         p.stepSimulation(physicsClientId=self.client)
+        self.state_changed()
+
+    def state_changed(self) -> None:
+        """PyBullet's state may differ from the last read: the batched stable PD reads it again before using it."""
         self._raw_fresh[:] = False
 
     def _step_batched_pd(self, flat: np.ndarray) -> None:
@@ -417,7 +424,7 @@ class BulletWorld:
         this way follows the saving world within 1e-9 m after 30 random-action steps; a reset from the read-back
         state alone drifts by 0.1 m, as the solver's warm-start caches differ."""
         p.restoreState(fileName=str(path), physicsClientId=self.client)
-        self._raw_fresh[:] = False
+        self.state_changed()
 
     def close(self) -> None:
         """Disconnect the client."""

@@ -58,10 +58,10 @@ def _substep_both_ways(world: BulletWorld, flat: np.ndarray) -> tuple:
     ours = world.read_state()
     ours = {name: getattr(ours, name).copy() for name in ("root_pos", "root_quat", "joint_quat", "dof_vel")}
     p.restoreState(saved, physicsClientId=world.client)
-    world._raw_fresh[:] = False
+    world.state_changed()
     world._send_stable_pd(world.cut_targets(flat))
     p.stepSimulation(physicsClientId=world.client)
-    world._raw_fresh[:] = False
+    world.state_changed()
     theirs = world.read_state()
     p.removeState(saved, physicsClientId=world.client)
     return ours, theirs
