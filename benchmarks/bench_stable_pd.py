@@ -1,14 +1,14 @@
 """The batched stable PD (mhc.sim.stable_pd) against PyBullet's own STABLE_PD_CONTROL: how closely it agrees, and
 what each costs.
 
-Agreement: along the walk clip (its next frame as the targets), each substep run both ways from the same saved
+Agreement: along the walk clip (its next frame as the targets), each 60 Hz substep run both ways from the same saved
 state (the world's batched solver, then PyBullet's call), compared on joint rotations and DoF velocities; and
 the mass matrices and bias forces (mhc.sim.dynamics) against PyBullet's calculateMassMatrix and
 calculateInverseDynamics (flags=1) at random moving states.
 Cost, per substep, N humanoids in one world (1 thread): PyBullet's stable PD calls for all of them, against the
 batched solver's parts (the torques computed for all at once, their TORQUE_CONTROL sends, and the state read that
 the second substep of a control step needs).
-usage: python benchmarks/bench_stable_pd.py [--n 64]   (~20 s, more when numba compiles afresh)
+usage: python benchmarks/bench_stable_pd.py [--n 64]   (~5 s, ~30 s more when numba compiles afresh)
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def joint_state(world: BulletWorld) -> np.ndarray:
 def along_the_walk(walk) -> tuple[int, float, float]:
     """Substeps compared and the largest difference, batched against PyBullet's, from the same states: on the
     first substep (right after the reset) and on the rest."""
-    world = BulletWorld(1, PhysicsConfig(physics_hz=30.0))  # one substep a step_flat
+    world = BulletWorld(1, PhysicsConfig(physics_hz=60.0, control_hz=60.0))  # one 60 Hz substep a step_flat
     c = world.client
     world.reset(0, state_from_frames(walk[10:11]))
     worst, steps, first = 0.0, 0, 0.0
@@ -43,7 +43,7 @@ def along_the_walk(walk) -> tuple[int, float, float]:
         flat = world.flat_targets(state_from_frames(walk[k : k + 1]).joint_quat)
         for _ in range(2):  # the physics' two substeps a control step, each compared
             # both from a restored state: a restore leaves the contact solver's warm start behind (PyBullet's own
-            # step from a saved state and from it restored differed by 0.019 rad/s once the walk had fallen)
+            # step from a saved state and from it restored differed by 0.019 rad/s at the walk's last frame)
             saved = p.saveState(physicsClientId=c)
             p.restoreState(saved, physicsClientId=c)
             world.state_changed()
