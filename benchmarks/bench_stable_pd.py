@@ -8,7 +8,7 @@ calculateInverseDynamics (flags=1) at random moving states.
 Cost, per substep, N humanoids in one world (1 thread): PyBullet's stable PD calls for all of them, against the
 batched solver's parts (the torques computed for all at once, their TORQUE_CONTROL sends, and the state read that
 the second substep of a control step needs).
-usage: python benchmarks/bench_stable_pd.py [--n 64]   (~5 s, ~30 s more when numba compiles afresh)
+usage: python benchmarks/bench_stable_pd.py [--n 64]   (~5 s; longer the first time, while numba compiles)
 """
 
 from __future__ import annotations
