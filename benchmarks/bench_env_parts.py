@@ -81,22 +81,18 @@ class PartTimer:
 
 def time_physics(world, timer: PartTimer, entry: str) -> None:
     """Wrap a world's physics step (its method `entry`), and the stable PD work inside it, in timers: PyBullet's
-    sends, or the batched stable PD's parts (each also counted in STABLE_PD)."""
+    sends, or the batched stable PD's parts (see stable_pd_seconds)."""
     setattr(world, entry, timer.once(PHYSICS, getattr(world, entry)))
     world._send_stable_pd = timer.once(STABLE_PD, world._send_stable_pd)
     if world._batched_pd is not None:
         for attribute, name in BATCHED.items():
             owner = world._batched_pd if attribute == "torques" else world
-            part = timer.once(name, getattr(owner, attribute))
-            setattr(owner, attribute, lambda *a, _part=part, _name=name: _both(timer, _part, _name, *a))
+            setattr(owner, attribute, timer.once(name, getattr(owner, attribute)))
 
 
-def _both(timer: PartTimer, part, name: str, *args):
-    """part(*args), its time counted under STABLE_PD too."""
-    before = timer.first[name]
-    result = part(*args)
-    timer.first[STABLE_PD] += timer.first[name] - before
-    return result
+def stable_pd_seconds(timer: PartTimer) -> float:
+    """The stable PD work inside the physics: PyBullet's sends and the batched parts (one of them is zero)."""
+    return timer.first[STABLE_PD] + sum(timer.first[name] for name in BATCHED.values())
 
 
 def instrument(env: HumanoidVecEnv, timer: PartTimer) -> None:
@@ -145,10 +141,11 @@ def main() -> None:
         env_steps, env_seconds = loop.run(args.seconds)
         steps = env_steps // args.n
         ms = lambda seconds, count: 1e3 * seconds / count
-        inside = timer.first[STABLE_PD] + sum(timer.first[name] for name in BATCHED.values())
-        in_parts = sum(timer.first.values()) - inside + sum(timer.again.values())
-        parts = (PHYSICS, STABLE_PD, *BATCHED.values(), *TWICE, *ONCE)
-        figures = {f"{name} first": ms(timer.first[name], steps) for name in parts}
+        in_parts = sum(timer.first.values()) - stable_pd_seconds(timer) + sum(timer.again.values())  # inside PHYSICS
+        figures = {
+            f"{name} first": ms(timer.first[name], steps) for name in (PHYSICS, *BATCHED.values(), *TWICE, *ONCE)
+        }
+        figures[f"{STABLE_PD} first"] = ms(stable_pd_seconds(timer), steps)
         figures.update({f"{name} again": ms(timer.again[name], steps) for name in TWICE})
         figures["rest"] = ms(env_seconds - in_parts, steps)
         figures["step"] = ms(env_seconds - sum(timer.again.values()), steps)
@@ -157,7 +154,7 @@ def main() -> None:
             reference_steps, reference_seconds = reference.run(args.seconds)
             reference_steps //= args.n
             figures[f"{name} physics"] = ms(reference_timers[name].first[PHYSICS], reference_steps)
-            figures[f"{name} stable PD"] = ms(reference_timers[name].first[STABLE_PD], reference_steps)
+            figures[f"{name} stable PD"] = ms(stable_pd_seconds(reference_timers[name]), reference_steps)
             figures[f"{name} step"] = ms(reference_seconds, reference_steps)
         for name, value in figures.items():
             rows.setdefault(name, []).append(value)

@@ -243,7 +243,7 @@ def dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, co
             for j in range(3):
                 rot[b, i, j] = (tmp[i, 0] * com_r[b, j, 0] + tmp[i, 1] * com_r[b, j, 1] + tmp[i, 2] * com_r[b, j, 2]
                                 + m * ((cc if i == j else 0.0) - c[i] * c[j]))  # fmt: skip
-    _bias(parent, kind, vel_col, mass, owner, s, h, rot, base, velocity, vel, acc, force, f6, bias_out)
+    _bias(parent, kind, vel_col, mass, owner, s, h, rot, com_r[0], velocity, vel, acc, force, f6, bias_out)
     # composite inertias, leaves first
     mass_c[:] = mass
     for b in range(bodies - 1, 0, -1):
@@ -261,25 +261,22 @@ def dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, co
                     value += s[j, x] * f6[x]
                 mass_out[j, k] = value
                 mass_out[k, j] = value
-            elif not upper[k, j]:
+            else:  # j < k on other branches (velocities follow link order, parents first)
                 mass_out[j, k] = 0.0
                 mass_out[k, j] = 0.0
 
 
 @compiled
-def _bias(parent, kind, vel_col, mass, owner, s, h, rot, base, velocity, vel, acc, force, f6, bias_out):
-    """C: recursive Newton-Euler at zero joint accelerations, gravity as an upward acceleration of the base."""
+def _bias(parent, kind, vel_col, mass, owner, s, h, rot, base_rot, velocity, vel, acc, force, f6, bias_out):
+    """C: recursive Newton-Euler at zero joint accelerations, gravity as an upward acceleration of the base;
+    base_rot: the base's world rotation (3, 3)."""
     links, bodies, d = parent.shape[0], mass.shape[0], owner.shape[0]
     vel[0, :3], vel[0, 3:] = velocity[3:6], velocity[0:3]
     acc[0, :] = 0.0
     acc[0, 5] = GRAVITY
     # PyBullet's base term: v x (R omega), R the base orientation (see the module docstring)
-    x, y, z, w = base[3], base[4], base[5], base[6]
-    om, r_omega, joint = velocity[3:6], f6[:3], f6  # f6: scratch until the forces
-    wx = (1 - 2 * (y * y + z * z)) * om[0] + 2 * (x * y - w * z) * om[1] + 2 * (x * z + w * y) * om[2]
-    wy = 2 * (x * y + w * z) * om[0] + (1 - 2 * (x * x + z * z)) * om[1] + 2 * (y * z - w * x) * om[2]
-    wz = 2 * (x * z - w * y) * om[0] + 2 * (y * z + w * x) * om[1] + (1 - 2 * (x * x + y * y)) * om[2]
-    r_omega[0], r_omega[1], r_omega[2] = wx, wy, wz
+    r_omega, joint = f6[:3], f6  # f6: scratch until the forces
+    _matvec(base_rot, velocity[3:6], r_omega)
     _cross_add(velocity[0:3], r_omega, acc[0, 3:], 1.0)
     for link in range(links):
         b, up = link + 1, parent[link]
@@ -332,8 +329,7 @@ def mass_and_bias(tree: BodyTree, inertia: np.ndarray, base: np.ndarray, positio
     n, d = base.shape[0], tree.num_velocities
     mass, bias = np.empty((n, d, d)), np.empty((n, d))
     work = (workspace or Workspace(tree)).arrays
-    _dynamics_many(*tree.arrays(), np.ascontiguousarray(inertia, dtype=np.float64), *_contiguous(base, positions, dof_vel),
-                   mass, bias, *work)  # fmt: skip
+    _dynamics_many(*tree.arrays(), *_contiguous(inertia, base, positions, dof_vel), mass, bias, *work)
     return mass, bias
 
 

@@ -103,7 +103,7 @@ class PhysicsPool:
         self.state = self.buffers.state("state")
         self.contacts = self.buffers.arrays["contacts"]
         self.torque_l1 = self.buffers.arrays["torque_l1"]  # see BulletWorld.torque_l1
-        self.reports_torques = config.actuator == "stable_pd" and config.stable_pd_solver == "batched"
+        self.reports_torques = config.batched_stable_pd
 
     def _run(self, command: str | list[str]) -> None:
         """Send one command to every worker (or one per worker, from a list) and wait for all of them."""

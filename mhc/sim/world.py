@@ -57,6 +57,11 @@ class PhysicsConfig:
     actuator: str = "stable_pd"
     stable_pd_solver: str = "batched"
 
+    @property
+    def batched_stable_pd(self) -> bool:
+        """Whether stable PD is computed batched (mhc.sim.stable_pd), so the applied torques are known."""
+        return self.actuator == "stable_pd" and self.stable_pd_solver == "batched"
+
     def __post_init__(self):
         if self.actuator not in ACTUATORS:
             raise ValueError(f"actuator must be one of {', '.join(ACTUATORS)}, got {self.actuator!r}")
@@ -154,7 +159,7 @@ class BulletWorld:
         for h in self.humanoids:
             self._release_default_motors(h)
         self._batched_pd = None
-        if config.actuator == "stable_pd" and config.stable_pd_solver == "batched":
+        if config.batched_stable_pd:
             self._batched_pd = BatchedStablePD(
                 c, first.id, *(np.repeat(g, [len(f) for f in self.max_force]) for g in (self.kp, self.kd)),
                 np.concatenate(self.max_force), 1.0 / config.physics_hz,
@@ -243,7 +248,7 @@ class BulletWorld:
     def step_flat(self, targets: np.ndarray | None) -> None:
         """Advance one control step toward flat targets (N, W) (see pd_target_sources); None = no torques."""
         if targets is not None and self._batched_pd is not None:
-            self._step_batched_pd(np.ascontiguousarray(targets, dtype=np.float64))
+            self._step_batched_pd(targets)
             return
         self.step_pd_targets(None if targets is None else self.cut_targets(targets))
 
