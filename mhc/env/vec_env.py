@@ -17,6 +17,7 @@ from pathlib import Path
 
 import torch
 
+from mhc.env import observation_kernel
 from mhc.env.actions import ActionMap, TorqueEstimate, checked_actions, env_list
 from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, frame_mask, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
@@ -101,11 +102,12 @@ def observation(frames, look, rows, t, horizon: int) -> torch.Tensor:
 
 def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev_action, target_quat,
                   terminate_on_fall, torque_estimate: TorqueEstimate, horizon: int,
-                  torque_l1: torch.Tensor | None = None) -> dict[str, torch.Tensor]:  # fmt: skip
+                  torque_l1: torch.Tensor | None = None, with_obs: bool = True) -> dict[str, torch.Tensor]:  # fmt: skip
     """Every env's work after the physics, as one pure function of tensors (so torch.compile can fuse it):
     frames of the state (FK), blow-ups, tracking terms, energy (from the applied |tau|_1 torque_l1 (N,) where the
-    physics reports it, else the PD-law estimate), reward without style, falls, and the observations. state:
-    state_tensors of the pool's state; t: each env's time after the step."""
+    physics reports it, else the PD-law estimate), reward without style, falls, and the observations (unless
+    with_obs is False: the compiled env computes them in mhc.env.observation_kernel). state: state_tensors of the
+    pool's state; t: each env's time after the step."""
     rows = torch.arange(t.shape[0])
     target, given = directive[rows, t], mask[rows, t]
     frames = frames_from_tensors(*state)
@@ -116,7 +118,7 @@ def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev
     torque = torch.where(invalid, 0.0, torque)  # a blown-up env's torques are not trained on either
     energy = compute_energy_cost(action, prev_action, torque)
     return {
-        "frames": frames, "obs": observation(frames, look, rows, t, horizon),
+        "frames": frames, **({"obs": observation(frames, look, rows, t, horizon)} if with_obs else {}),
         "reward": compute_reward(tracking.total, torch.zeros_like(energy), energy),
         "tracking": tracking.total, "r_height": tracking.height, "r_orientation": tracking.orientation,
         "r_velocity": tracking.velocity, "r_joints": tracking.joints, "energy": energy, "torque_l1": torque,
@@ -293,8 +295,10 @@ class HumanoidVecEnv:
         applied = torch.from_numpy(self.pool.torque_l1).float() if self.pool.reports_torques else None
         out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
                         self.mask, self.look, self.t, action, self.prev_action, target_quat, self.terminate_on_fall,
-                        self.torque, self.config.horizon, applied)  # fmt: skip
+                        self.torque, self.config.horizon, applied, not self.config.compiled)  # fmt: skip
         self.frames, self.prev_action = out.pop("frames"), action
+        if "obs" not in out:
+            out["obs"] = observation_kernel.observe(self.frames, self.look, self.t, self.config.horizon)
         fall, invalid = out["fall"], out["invalid"]
         timeout = self.t >= self.last_frame
         done = fall | timeout | invalid

@@ -30,18 +30,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import pybullet as p
+
+from mhc.jit import compiled, compiled_inline
 
 FIXED, BALL, HINGE = 0, 1, 2
 _KIND = {p.JOINT_SPHERICAL: BALL, p.JOINT_REVOLUTE: HINGE}
 GRAVITY = 9.81
 _INERTIA_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
-# error_model numpy: a blown-up state gives NaN, not an exception (the env detects and resets it); helpers inlined:
-# called, each array view they take costs two atomic reference counts (58 % of the time before)
-compiled = numba.njit(cache=True, error_model="numpy")
-compiled_inline = numba.njit(cache=True, error_model="numpy", inline="always")
 
 
 @dataclass(frozen=True)

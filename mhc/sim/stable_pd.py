@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mhc.sim.dynamics import BALL, HINGE, BodyTree, Workspace, compiled, compiled_inline, dynamics_into, fitted_inertia
+from mhc.jit import compiled, compiled_inline
+from mhc.sim.dynamics import BALL, HINGE, BodyTree, Workspace, dynamics_into, fitted_inertia
 
 
 @compiled_inline

@@ -1,0 +1,122 @@
+"""The env's observations of all envs in one numba loop: the same values as mhc.env.observations.observation.
+
+Per env: the heading (yaw) of the simulated root, the pose features (root height; root 6D rotation and velocities
+turned by -yaw; joint rotations, local positions and DoF velocities copied), then for each of the H directive
+frames after t its look block's values and mask bits copied and its planar pairs turned (points taken relative to
+the root's ground point first, a pair not given left zero). The tables below say which columns do what; they are
+built from observations.py's definitions, and passed to the loop as arguments (numba bakes globals into its disk
+cache, which would not see a changed layout).
+
+Why: inside the compiled post-physics kernel the observation was ~0.35-0.42 ms at N = 64 with warm caches
+(inductor ran it as ~100 loops over intermediate buffers); as one pass over each env's rows it is ~0.1 ms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from mhc.env.observations import LOOK_BITS, LOOK_GIVEN_X, LOOK_GIVEN_Y, PAIR_RUNS, POSE_SIZE, lookahead_size
+from mhc.jit import compiled
+from mhc.layout import LAYOUT
+
+
+@dataclass(frozen=True)
+class ObservationTables:
+    """Where the kernel reads and writes. scalars: root_pos column, root_quat column, POSE_SIZE, the lookahead's
+    width a frame; copy_src/copy_dst: pose columns copied one to one; turn_src/turn_dst: pose 3-vectors whose x, y
+    are turned; pair_x: look columns of each planar pair's x (its y follows), pair_given_x/_y: the block columns
+    saying whether they are given, pair_point: whether the pair is a point."""
+
+    scalars: np.ndarray
+    copy_src: np.ndarray
+    copy_dst: np.ndarray
+    turn_src: np.ndarray
+    turn_dst: np.ndarray
+    pair_x: np.ndarray
+    pair_given_x: np.ndarray
+    pair_given_y: np.ndarray
+    pair_point: np.ndarray
+
+    @staticmethod
+    def build() -> ObservationTables:
+        """The tables of observations.pose_features and turn_look, in their column order."""
+        column = lambda name: LAYOUT.channel(name).start
+        rot6d, copies = column("root_rot6d"), [column("root_pos") + 2]
+        turns = [rot6d, rot6d + 3, column("root_lin_vel"), column("root_ang_vel")]
+        for name in ("joint_rot6d", "local_pos", "dof_vel"):
+            copies += list(range(LAYOUT.channel(name).slice.start, LAYOUT.channel(name).slice.stop))
+        # pose_features' order: the height, the four turned vectors, then the copied channels
+        copy_dst = [0] + list(range(1 + 3 * len(turns), POSE_SIZE))
+        pairs = [(run.start + k * run.stride, run.first + k, run.point) for run in PAIR_RUNS for k in range(run.count)]
+        as_int = lambda values: np.asarray(values, dtype=np.int64)
+        width = LOOK_BITS.stop  # a lookahead frame: the values, then the mask bits (the block's first columns)
+        return ObservationTables(
+            as_int([column("root_pos"), column("root_quat"), POSE_SIZE, width]), as_int(copies), as_int(copy_dst),
+            as_int(turns), as_int(range(1, 1 + 3 * len(turns), 3)), as_int([x for x, _, _ in pairs]),
+            as_int([LOOK_GIVEN_X.start + k for _, k, _ in pairs]), as_int([LOOK_GIVEN_Y.start + k for _, k, _ in pairs]),
+            np.asarray([point for _, _, point in pairs], dtype=np.bool_),
+        )  # fmt: skip
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return (self.scalars, self.copy_src, self.copy_dst, self.turn_src, self.turn_dst, self.pair_x,
+                self.pair_given_x, self.pair_given_y, self.pair_point)  # fmt: skip
+
+
+TABLES = ObservationTables.build()
+_ARRAYS = TABLES.arrays()
+
+
+@compiled
+def _observe(frames, look, t, horizon, scalars, copy_src, copy_dst, turn_src, turn_dst, pair_x, pair_given_x,
+             pair_given_y, pair_point, out):  # fmt: skip
+    """out (N, POSE_SIZE + H * width) from frames (N, F), look blocks (N, L, LOOK_WIDTH) and times t (N,); returns
+    the first env whose lookahead runs past L (nothing written for it or after it), -1 when none does."""
+    root_pos, root_quat, pose_size, width = scalars[0], scalars[1], scalars[2], scalars[3]
+    for i in range(frames.shape[0]):
+        if t[i] < -1 or t[i] + horizon >= look.shape[1]:
+            return i
+        qx, qy, qz, qw = (
+            frames[i, root_quat],
+            frames[i, root_quat + 1],
+            frames[i, root_quat + 2],
+            frames[i, root_quat + 3],
+        )
+        # the heading: the yaw of the root's x axis, as rotations.heading_angle computes it
+        yaw = np.arctan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+        c, s = np.float32(np.cos(yaw)), np.float32(np.sin(yaw))  # float32 arithmetic below, as torch's
+        for k in range(copy_src.shape[0]):
+            out[i, copy_dst[k]] = frames[i, copy_src[k]]
+        for k in range(turn_src.shape[0]):
+            x, y, a = frames[i, turn_src[k]], frames[i, turn_src[k] + 1], turn_dst[k]
+            out[i, a], out[i, a + 1], out[i, a + 2] = c * x + s * y, c * y - s * x, frames[i, turn_src[k] + 2]
+        ox, oy, o = frames[i, root_pos], frames[i, root_pos + 1], out[i]
+        for h in range(horizon):
+            block, base = look[i, t[i] + 1 + h], pose_size + h * width  # one view a frame: indexing 3D arrays
+            o[base : base + width] = block[:width]  # in the loop below ran ~1.4x slower
+            for p in range(pair_x.shape[0]):
+                a = pair_x[p]
+                x, y = block[a], block[a + 1]
+                if pair_point[p]:
+                    x, y = x - ox, y - oy
+                o[base + a] = (c * x + s * y) * block[pair_given_x[p]]
+                o[base + a + 1] = (c * y - s * x) * block[pair_given_y[p]]
+    return -1
+
+
+def observe(frames: torch.Tensor, look: torch.Tensor, t: torch.Tensor, horizon: int,
+            out: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+    """Observations (N, O) of every env: simulated frames (N, F) float32, every env's look blocks (N, L,
+    LOOK_WIDTH) float32, times t (N,) (the lookahead is frames t+1..t+H, which the directive's padding keeps inside
+    L); written into `out` when given."""
+    n = frames.shape[0]
+    out = torch.empty(n, POSE_SIZE + lookahead_size(horizon)) if out is None else out
+    if look.shape[0] != n or t.shape != (n,) or out.shape != (n, POSE_SIZE + lookahead_size(horizon)):
+        raise ValueError(f"observe: frames {tuple(frames.shape)}, look {tuple(look.shape)}, t {tuple(t.shape)} and "
+                         f"out {tuple(out.shape)} do not fit {n} envs and a lookahead of {horizon}")  # fmt: skip
+    bad = _observe(frames.contiguous().numpy(), look.numpy(), t.numpy(), horizon, *_ARRAYS, out.numpy())
+    if bad >= 0:
+        raise ValueError(f"observe: env {bad} at t = {int(t[bad])} looks past its {look.shape[1]} directive frames")
+    return out

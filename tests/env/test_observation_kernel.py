@@ -1,0 +1,62 @@
+"""The numba observation kernel against the torch observation it replaces in the compiled env."""
+
+import numpy as np
+import pytest
+import torch
+
+from mhc.env.observation_kernel import observe
+from mhc.env.observations import LOOK_GIVEN_X, LOOK_GIVEN_Y, LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size
+from mhc.env.vec_env import observation
+from mhc.layout import LAYOUT
+from mhc.rotations import yaw_quat
+
+
+def _case(n: int, length: int, horizon: int, seed: int) -> tuple[torch.Tensor, ...]:
+    """Random frames with unit root quaternions, random look blocks whose given flags are 0 or 1, random t."""
+    generator = torch.Generator().manual_seed(seed)
+    frames = torch.randn(n, LAYOUT.size, generator=generator) * 3.0
+    quat = torch.randn(n, 4, generator=generator)
+    frames[:, LAYOUT.channel("root_quat").slice] = quat / quat.norm(dim=-1, keepdim=True)
+    look = torch.randn(n, length, LOOK_WIDTH, generator=generator) * 3.0
+    for flags in (LOOK_GIVEN_X, LOOK_GIVEN_Y):
+        look[..., flags] = (torch.rand(n, length, flags.stop - flags.start, generator=generator) > 0.3).float()
+    t = torch.randint(0, length - horizon, (n,), generator=generator)
+    return frames, look, t
+
+
+@pytest.mark.parametrize(("n", "horizon"), [(1, 1), (7, 10), (64, 10), (5, 3)])
+def test_the_kernel_equals_the_torch_observation(n, horizon):
+    frames, look, t = _case(n, 40, horizon, seed=n)
+    expected = observation(frames, look, torch.arange(n), t, horizon)
+    got = observe(frames, look, t, horizon)
+    assert got.shape == (n, POSE_SIZE + lookahead_size(horizon))
+    assert np.abs((got - expected).numpy()).max() < 2e-5  # float32 rounding of values up to ~15
+
+
+def test_the_kernel_on_look_blocks_of_real_masked_frames(deepmimic_dataset):
+    """Look blocks built from dataset frames under a keypoints-like mask (global positions only): hidden pairs
+    stay zero, given ones are turned into the current heading frame."""
+    frames = deepmimic_dataset.get("humanoid3d_walk").frames[:40].float()
+    mask = torch.zeros(LAYOUT.size, dtype=torch.bool)
+    mask[LAYOUT.channel("global_pos").slice] = True
+    look = look_block(frames[None], mask[None, None])
+    current = frames[5:6].clone()
+    current[:, LAYOUT.channel("root_quat").slice] = yaw_quat(torch.tensor([0.7]))  # a turned humanoid
+    t = torch.tensor([3])
+    expected = observation(current, look, torch.arange(1), t, 10)
+    got = observe(current, look, t, 10)
+    assert np.abs((got - expected).numpy()).max() < 1e-5
+    assert got[:, POSE_SIZE:].abs().sum() > 1.0  # the given positions reach the observation
+
+
+def test_a_lookahead_past_the_directive_is_refused():
+    frames, look, t = _case(3, 20, 10, seed=0)
+    t[1] = 10  # frames 11..20 of a 20-frame block
+    with pytest.raises(ValueError, match="env 1 at t = 10 looks past its 20 directive frames"):
+        observe(frames, look, t, 10)
+
+
+def test_a_mismatched_batch_is_refused():
+    frames, look, t = _case(3, 20, 5, seed=0)
+    with pytest.raises(ValueError, match="do not fit 3 envs"):
+        observe(frames, look[:2], t, 5)
