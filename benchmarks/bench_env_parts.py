@@ -104,8 +104,8 @@ def instrument(env: HumanoidVecEnv, timer: PartTimer) -> None:
     env._start_next = timer.once("resets", env._start_next)
     env._write_ahead = timer.once("top-ups", env._write_ahead)
     run = env._run
-    names = {"actions": "action kernel", "after_physics": "post-physics kernel"}
-    env._run = lambda name, kernel, *args: timer.twice(names[name], run)(name, kernel, *args)
+    env._run = lambda name, kernel, *args: timer.twice("action kernel", run)(name, kernel, *args)
+    env._after_physics = timer.twice("post-physics kernel", env._after_physics)
 
 
 def main() -> None:

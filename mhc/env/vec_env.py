@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from mhc.env import observation_kernel
+from mhc.env import observation_kernel, step_kernel
 from mhc.env.actions import ActionMap, TorqueEstimate, checked_actions, env_list
 from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, frame_mask, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
@@ -37,9 +37,9 @@ class EnvConfig:
     the source at a time (at most num_envs; see mhc.env.episode_queue); head_frames: frames of a drawn episode's
     directive the queue writes with its block (more than the horizon), chunk_frames: frames written at a time
     after that, as the episode reaches them (at N = 64 under random actions, heads of 32 ran 2-3 % faster than 64,
-    24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames); compiled: run the post-physics work
-    (after_physics) as one torch.compile'd kernel, for long runs: it compiles in ~7 s from inductor's disk cache
-    (~50 s the first time) and then saves ~3-4 ms a step at N = 64 (1.4-1.7 ms against 4.5-5.6 eager)."""
+    24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames); compiled: for long runs, the action
+    map as a torch.compile'd kernel and the post-physics work (after_physics) in numba (mhc.env.step_kernel,
+    mhc.env.observation_kernel), which saves ~4 ms a step at N = 64 over eager torch."""
 
     horizon: int = 10
     episode_length: int = 300
@@ -102,12 +102,12 @@ def observation(frames, look, rows, t, horizon: int) -> torch.Tensor:
 
 def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev_action, target_quat,
                   terminate_on_fall, torque_estimate: TorqueEstimate, horizon: int,
-                  torque_l1: torch.Tensor | None = None, with_obs: bool = True) -> dict[str, torch.Tensor]:  # fmt: skip
-    """Every env's work after the physics, as one pure function of tensors (so torch.compile can fuse it):
-    frames of the state (FK), blow-ups, tracking terms, energy (from the applied |tau|_1 torque_l1 (N,) where the
-    physics reports it, else the PD-law estimate), reward without style, falls, and the observations (unless
-    with_obs is False: the compiled env computes them in mhc.env.observation_kernel). state: state_tensors of the
-    pool's state; t: each env's time after the step."""
+                  torque_l1: torch.Tensor | None = None) -> dict[str, torch.Tensor]:  # fmt: skip
+    """Every env's work after the physics, as one pure function of tensors: frames of the state (FK), blow-ups,
+    tracking terms, energy (from the applied |tau|_1 torque_l1 (N,) where the physics reports it, else the PD-law
+    estimate), reward without style, falls, and the observations. state: state_tensors of the pool's state; t:
+    each env's time after the step. The compiled env computes the same in numba (mhc.env.step_kernel and
+    mhc.env.observation_kernel); this is the eager env's, and their reference."""
     rows = torch.arange(t.shape[0])
     target, given = directive[rows, t], mask[rows, t]
     frames = frames_from_tensors(*state)
@@ -118,7 +118,7 @@ def after_physics(state: tuple, contacts, directive, mask, look, t, action, prev
     torque = torch.where(invalid, 0.0, torque)  # a blown-up env's torques are not trained on either
     energy = compute_energy_cost(action, prev_action, torque)
     return {
-        "frames": frames, **({"obs": observation(frames, look, rows, t, horizon)} if with_obs else {}),
+        "frames": frames, "obs": observation(frames, look, rows, t, horizon),
         "reward": compute_reward(tracking.total, torch.zeros_like(energy), energy),
         "tracking": tracking.total, "r_height": tracking.height, "r_orientation": tracking.orientation,
         "r_velocity": tracking.velocity, "r_joints": tracking.joints, "energy": energy, "torque_l1": torque,
@@ -159,13 +159,9 @@ class HumanoidVecEnv:
         self._all_started = False
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
-        # fixed shapes: the action map and the post-physics work. The look blocks of written chunks stay eager:
-        # compiled (dynamic shapes) they took 0.41 ms a call of 3 episodes against 0.18 eager. The post-physics
-        # kernel's wrapper is C++ (cpp_wrapper): its Python one allocated ~400 buffers a call, and it ran 1.63-1.78
-        # ms a step at N = 64 against 1.44-1.49 (the action map gained nothing from it)
-        self._compiled = {"actions": torch.compile(self.actions.to_pd_targets, dynamic=False),
-                          "after_physics": torch.compile(after_physics, dynamic=False, options={"cpp_wrapper": True})
-                          } if config.compiled else {}  # fmt: skip
+        # fixed shapes: the action map (the post-physics work is numba's). The look blocks of written chunks stay
+        # eager: compiled (dynamic shapes) they took 0.41 ms a call of 3 episodes against 0.18 eager
+        self._compiled = {"actions": torch.compile(self.actions.to_pd_targets, dynamic=False)} if config.compiled else {}
         if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
             # and inductor's own deprecation notice is not the user's to act on
             warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
@@ -291,14 +287,8 @@ class HumanoidVecEnv:
         if self._due_within(0).any():  # frames t..t+H are read: write those behind, and with them those that
             # would be within TOP_UP_AHEAD steps
             self._write_ahead(torch.nonzero(self._due_within(TOP_UP_AHEAD)).squeeze(1))
-        contacts = torch.from_numpy(self.pool.contacts.copy())
-        applied = torch.from_numpy(self.pool.torque_l1).float() if self.pool.reports_torques else None
-        out = self._run("after_physics", after_physics, state_tensors(self.pool.state), contacts, self.directive,
-                        self.mask, self.look, self.t, action, self.prev_action, target_quat, self.terminate_on_fall,
-                        self.torque, self.config.horizon, applied, not self.config.compiled)  # fmt: skip
+        out = self._after_physics(action, target_quat)
         self.frames, self.prev_action = out.pop("frames"), action
-        if "obs" not in out:
-            out["obs"] = observation_kernel.observe(self.frames, self.look, self.t, self.config.horizon)
         fall, invalid = out["fall"], out["invalid"]
         timeout = self.t >= self.last_frame
         done = fall | timeout | invalid
@@ -313,6 +303,21 @@ class HumanoidVecEnv:
             obs[ids] = self._start_next(ids)
         info["blowups"] = self.blowups
         return obs, reward, done, info
+
+    def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """after_physics of the pool's new state: in numba when the config asks for compiled kernels."""
+        contacts = torch.from_numpy(self.pool.contacts.copy())
+        state = state_tensors(self.pool.state)
+        applied = torch.from_numpy(self.pool.torque_l1).float() if self.pool.reports_torques else None
+        if not self.config.compiled:
+            return after_physics(state, contacts, self.directive, self.mask, self.look, self.t, action,
+                                 self.prev_action, target_quat, self.terminate_on_fall, self.torque,
+                                 self.config.horizon, applied)  # fmt: skip
+        torque = self.torque(target_quat, state[4], state[5]) if applied is None else applied
+        out = step_kernel.after_physics(state, contacts, self.directive, self.mask, self.t, action, self.prev_action,
+                                        self.terminate_on_fall, torque)  # fmt: skip
+        out["obs"] = observation_kernel.observe(out["frames"], self.look, self.t, self.config.horizon)
+        return out
 
     def _require_started(self) -> None:
         """A RuntimeError naming the envs that have no episode yet (step before reset)."""

@@ -36,8 +36,8 @@ class EnvSection:
     solver_iterations: the physics' (mhc.sim.world.PhysicsConfig), kept with the checkpoint so evaluation and
     playback run the controller in the physics it was trained in; stable_pd_solver: who computes stable PD
     ("batched": all humanoids in one compiled call, the energy cost from the applied torques; "bullet": PyBullet's
-    call per humanoid, the same physics within 1e-9, the energy from the PD-law estimate); compiled: the env's post-physics work as one
-    torch.compile'd kernel (EnvConfig.compiled: ~7 s to compile from the disk cache, ~50 s the first time)."""
+    call per humanoid, the same physics within 1e-9, the energy from the PD-law estimate); compiled: the env's
+    compiled kernels (EnvConfig.compiled: the post-physics work in numba, the action map torch.compile'd)."""
 
     envs_per_worker: int = 32
     workers: int = 1

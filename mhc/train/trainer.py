@@ -131,7 +131,8 @@ class Trainer:
         env_config = EnvConfig(c.env.horizon, c.env.episode_length, True, c.env.no_termination_fraction,
                                compiled=c.env.compiled, physics=c.env.physics())  # fmt: skip
         if c.env.compiled:
-            self.log("the env's post-physics kernel compiles on the first step (~7 s, ~50 s on a machine's first run)")
+            self.log("the env's kernels compile on the first step (numba's and the action map's: seconds, ~1 min on a "
+                     "machine's first run)")
         if c.env.workers == 1:
             self.env = HumanoidVecEnv(c.num_envs, samplers[0], env_config)
         else:  # whole envs in the workers: their env logic runs in parallel (see mhc.env.sharded)
