@@ -103,8 +103,7 @@ def instrument(env: HumanoidVecEnv, timer: PartTimer) -> None:
     world.ground_contacts = timer.twice("contact read", world.ground_contacts)
     env._start_next = timer.once("resets", env._start_next)
     env._write_ahead = timer.once("top-ups", env._write_ahead)
-    run = env._run
-    env._run = lambda name, kernel, *args: timer.twice("action kernel", run)(name, kernel, *args)
+    env.actions.to_pd_targets_compiled = timer.twice("action kernel", env.actions.to_pd_targets_compiled)
     env._after_physics = timer.twice("post-physics kernel", env._after_physics)
 
 

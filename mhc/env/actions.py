@@ -12,10 +12,12 @@ quaternion exp(v); a hinge's value is its angle.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from mhc.humanoid import spec
-from mhc.kinematics import dof_to_joint_quat, joint_quat_to_dof
+from mhc.jit import compiled
+from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.rotations import quat_conjugate, quat_mul
 from mhc.sim.world import pd_target_sources
 
@@ -58,6 +60,12 @@ class ActionMap:
             self.mid, self.half = (self.upper + self.lower) / 2.0, (self.upper - self.lower) / 2.0
         else:
             self.mid, self.half = torch.zeros_like(self.lower), torch.maximum(self.upper, -self.lower)
+        kind, first, column = (np.zeros(spec.NUM_BODIES, np.int64) for _ in range(3))
+        width = 0
+        for body, joint_kind, start in dof_slots():  # pd_target_sources' order
+            kind[body], first[body], column[body] = (1 if joint_kind == "ball" else 2), start, width
+            width += 4 if joint_kind == "ball" else 1
+        self._tables = (*(x.numpy() for x in (self.mid, self.half, self.lower, self.upper)), kind, first, column)
 
     def to_dof(self, action: torch.Tensor) -> torch.Tensor:
         """DoF set points (N, 28) from actions (N, 28); actions outside [-1, 1] are clipped, and so are set points
@@ -76,6 +84,42 @@ class ActionMap:
         dof = self.to_dof(action)
         joint_quat = dof_to_joint_quat(dof)
         return joint_quat, torch.cat((joint_quat.flatten(-2), dof), dim=-1).index_select(-1, self.sources)
+
+    def to_pd_targets_compiled(self, action: torch.Tensor) -> tuple[torch.Tensor, np.ndarray]:
+        """to_pd_targets in one numba loop (the compiled env's: ~10 us at N = 64 against ~0.1 ms compiled by torch
+        and ~0.3 inside a step), the flat targets as float64 numpy for the physics pool; the same float32 values."""
+        n = action.shape[0]
+        joint_quat, flat = torch.empty(n, spec.NUM_BODIES, 4), np.empty((n, len(self.sources)))
+        _pd_targets(action.contiguous().numpy(), *self._tables, joint_quat.numpy(), flat)
+        return joint_quat, flat
+
+
+@compiled
+def _pd_targets(action, mid, half, lower, upper, kind, first, column, joint_quat, flat):
+    """ActionMap.to_pd_targets of actions (N, D) into joint_quat (N, J, 4) and flat (N, W), in float32 as torch:
+    kind 1 a ball joint (its quaternion exp(v) at flat[column:column + 4]), 2 a hinge (its angle at flat[column]),
+    0 no joint (the identity)."""
+    f32 = np.float32
+    dof = np.empty(action.shape[1], dtype=np.float32)
+    for i in range(action.shape[0]):
+        for d in range(action.shape[1]):
+            a = min(max(action[i, d], f32(-1.0)), f32(1.0))
+            dof[d] = min(max(mid[d] + a * half[d], lower[d]), upper[d])
+        for j in range(kind.shape[0]):
+            x, y, z, w = f32(0.0), f32(0.0), f32(0.0), f32(1.0)
+            if kind[j] == 1:
+                v0, v1, v2 = dof[first[j]], dof[first[j] + 1], dof[first[j] + 2]
+                angle = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+                scale = f32(0.5) - angle * angle / f32(48.0) if angle < 1e-4 else np.sin(angle / f32(2.0)) / angle
+                x, y, z, w = v0 * scale, v1 * scale, v2 * scale, np.cos(angle / f32(2.0))
+            elif kind[j] == 2:
+                half_angle = dof[first[j]] / f32(2.0)
+                y, w = np.sin(half_angle), np.cos(half_angle)
+                flat[i, column[j]] = dof[first[j]]
+            joint_quat[i, j, 0], joint_quat[i, j, 1], joint_quat[i, j, 2], joint_quat[i, j, 3] = x, y, z, w
+            if kind[j] == 1:
+                for k in range(4):
+                    flat[i, column[j] + k] = joint_quat[i, j, k]
 
 
 def _per_dof(attribute: str) -> torch.Tensor:

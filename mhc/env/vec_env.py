@@ -10,7 +10,6 @@ Directives are padded with their last frame so the lookahead never runs off the 
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,8 +37,9 @@ class EnvConfig:
     directive the queue writes with its block (more than the horizon), chunk_frames: frames written at a time
     after that, as the episode reaches them (at N = 64 under random actions, heads of 32 ran 2-3 % faster than 64,
     24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames); compiled: for long runs, the action
-    map as a torch.compile'd kernel and the post-physics work (after_physics) in numba (mhc.env.step_kernel,
-    mhc.env.observation_kernel), which saves ~4 ms a step at N = 64 over eager torch."""
+    map and the post-physics work (after_physics) as numba loops (ActionMap.to_pd_targets_compiled,
+    mhc.env.step_kernel, mhc.env.observation_kernel): compiled in seconds once, loaded from numba's cache after
+    that, and ~5 ms a step faster at N = 64 than eager torch."""
 
     horizon: int = 10
     episode_length: int = 300
@@ -159,24 +159,6 @@ class HumanoidVecEnv:
         self._all_started = False
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
-        # fixed shapes: the action map (the post-physics work is numba's). The look blocks of written chunks stay
-        # eager: compiled (dynamic shapes) they took 0.41 ms a call of 3 episodes against 0.18 eager
-        self._compiled = {"actions": torch.compile(self.actions.to_pd_targets, dynamic=False)} if config.compiled else {}
-        if config.compiled:  # the layout's index helpers are cached constants: tracing through the cache is right;
-            # and inductor's own deprecation notice is not the user's to act on
-            warnings.filterwarnings("ignore", message="Dynamo detected a call to a `functools.lru_cache`")
-            warnings.filterwarnings("ignore", message="`torch._prims_common.check` is deprecated")
-
-    def _run(self, name: str, kernel, *args):
-        """kernel (one of _compiled's), compiled when the config asks for it; a machine where compiling fails (no
-        C++ compiler) warns once and goes on eager."""
-        if name in self._compiled:
-            try:
-                return self._compiled[name](*args)
-            except torch._dynamo.exc.BackendCompilerFailed as error:
-                warnings.warn(f"env: torch.compile failed, the env goes on eager ({str(error)[:200]})", stacklevel=2)
-                self._compiled = {}
-        return kernel(*args)
 
     @staticmethod
     def observation_size_for(config: EnvConfig) -> int:
@@ -281,8 +263,12 @@ class HumanoidVecEnv:
         if not self._all_started:
             self._require_started()
         action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
-        target_quat, targets = self._run("actions", self.actions.to_pd_targets, action)
-        self.pool.step(targets.double().numpy())
+        if self.config.compiled:
+            target_quat, targets = self.actions.to_pd_targets_compiled(action)
+        else:
+            target_quat, targets = self.actions.to_pd_targets(action)
+            targets = targets.double().numpy()
+        self.pool.step(targets)
         self.t += 1
         if self._due_within(0).any():  # frames t..t+H are read: write those behind, and with them those that
             # would be within TOP_UP_AHEAD steps

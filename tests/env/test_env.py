@@ -368,9 +368,10 @@ def test_the_same_seed_gives_the_same_rollout(deepmimic_dataset):
     assert torch.equal(_rollout(deepmimic_dataset, 1), _rollout(deepmimic_dataset, 1))
 
 
-def test_the_compiled_post_physics_kernel_equals_the_eager_one(deepmimic_dataset):
-    """Fusion reorders float operations, so equal to float32 rounding; actions alone drive the physics, so the
-    runs cannot drift apart, and episodes end (and reset) at the same steps."""
+def test_the_compiled_env_equals_the_eager_one(deepmimic_dataset):
+    """The numba kernels compute in another order (the geometry in float64): equal to float32 rounding. The PD
+    targets agree to the last float32 bit or one ulp, the physics follows them, and episodes end (and reset) at
+    the same steps."""
     eager, compiled = _rollout(deepmimic_dataset, 1, 30), _rollout(deepmimic_dataset, 1, 30, compiled=True)
     assert eager.shape == compiled.shape
     assert np.abs((eager - compiled).numpy()).max() < 1e-4
@@ -389,16 +390,18 @@ with warnings.catch_warnings(record=True) as caught, HumanoidVecEnv(2, sampler, 
     warnings.simplefilter("always")
     env.reset()
     rewards = [float(env.step(torch.zeros(2, 28))[1].sum()) for _ in range(3)]
-print(sum(str(w.message).startswith("env: torch.compile failed") for w in caught), len(rewards))
+print(sum("compile" in str(w.message) for w in caught), len(rewards))
 """
 
 
-def test_a_failed_compile_warns_once_and_the_env_goes_on_eager(tmp_path):
-    """In a subprocess with its own inductor cache, so no cached kernel hides the missing compiler."""
+def test_the_compiled_env_needs_no_cpp_compiler(tmp_path):
+    """Its kernels are numba's (LLVM inside numba), not torch.compile's: with no C++ compiler for inductor, in a
+    subprocess with its own inductor cache (so no cached kernel hides the missing compiler), it steps and warns
+    nothing about compiling."""
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(REPO)}
     out = subprocess.run([sys.executable, "-c", _NO_COMPILER], env=env, cwd=REPO, capture_output=True, text=True,
                          timeout=300, check=True)  # fmt: skip
-    assert out.stdout.split() == ["1", "3"]
+    assert out.stdout.split() == ["0", "3"]
 
 
 def test_two_worker_processes_match_one_in_process_world(deepmimic_dataset):
