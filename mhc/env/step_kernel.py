@@ -275,16 +275,18 @@ def _after_physics(root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, c
         flags[i, 1] = invalid
 
 
-def after_physics(state: tuple, contacts: torch.Tensor, directive: torch.Tensor, mask: torch.Tensor, t: torch.Tensor,
+def after_physics(state: tuple, contacts, directive: torch.Tensor, mask: torch.Tensor, t: torch.Tensor,
                   action: torch.Tensor, prev_action: torch.Tensor, terminate_on_fall: torch.Tensor,
-                  torque_l1: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
-    """vec_env.after_physics' outputs but the observations: state: state_tensors of the pool's state (float32);
-    torque_l1 (N,): the applied |tau|_1 (or its estimate) of each env."""
+                  torque_l1) -> dict[str, torch.Tensor]:  # fmt: skip
+    """vec_env.after_physics' outputs but the observations. state: the pool's state, its arrays (float64, as the
+    env passes them: no conversion) or state_tensors of it (float32); contacts (N, J) bool and torque_l1 (N,)
+    (the applied |tau|_1 or its estimate), arrays or tensors."""
     n = t.shape[0]
     frames, floats = torch.empty(n, LAYOUT.size), torch.empty(n, len(FLOATS))
     flags = torch.empty(n, 2, dtype=torch.bool)
-    arrays = [x.contiguous().numpy() for x in (*state, contacts, directive, mask, t, action, prev_action,
-                                                terminate_on_fall, torque_l1.float())]  # fmt: skip
+    as_array = lambda x: x.contiguous().numpy() if isinstance(x, torch.Tensor) else x  # noqa: E731
+    arrays = [as_array(x) for x in (*state, contacts, directive, mask, t, action, prev_action, terminate_on_fall,
+                                    torque_l1)]  # fmt: skip
     _after_physics(*arrays, *TABLES, frames.numpy(), floats.numpy(), flags.numpy())
     out = {name: floats[:, k] for k, name in enumerate(FLOATS)}
     return {"frames": frames, **out, "fall": flags[:, 0], "invalid": flags[:, 1]}

@@ -291,17 +291,21 @@ class HumanoidVecEnv:
         return obs, reward, done, info
 
     def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """after_physics of the pool's new state: in numba when the config asks for compiled kernels."""
-        contacts = torch.from_numpy(self.pool.contacts.copy())
-        state = state_tensors(self.pool.state)
-        applied = torch.from_numpy(self.pool.torque_l1).float() if self.pool.reports_torques else None
+        """after_physics of the pool's new state: in numba when the config asks for compiled kernels (reading the
+        pool's arrays as they are)."""
+        pool = self.pool
         if not self.config.compiled:
-            return after_physics(state, contacts, self.directive, self.mask, self.look, self.t, action,
-                                 self.prev_action, target_quat, self.terminate_on_fall, self.torque,
-                                 self.config.horizon, applied)  # fmt: skip
-        torque = self.torque(target_quat, state[4], state[5]) if applied is None else applied
-        out = step_kernel.after_physics(state, contacts, self.directive, self.mask, self.t, action, self.prev_action,
-                                        self.terminate_on_fall, torque)  # fmt: skip
+            applied = torch.from_numpy(pool.torque_l1).float() if pool.reports_torques else None
+            return after_physics(state_tensors(pool.state), torch.from_numpy(pool.contacts.copy()), self.directive,
+                                 self.mask, self.look, self.t, action, self.prev_action, target_quat,
+                                 self.terminate_on_fall, self.torque, self.config.horizon, applied)  # fmt: skip
+        state = pool.state.arrays()
+        if pool.reports_torques:
+            torque = pool.torque_l1
+        else:
+            torque = self.torque(target_quat, *(torch.from_numpy(x).float() for x in state[4:]))
+        out = step_kernel.after_physics(state, pool.contacts, self.directive, self.mask, self.t, action,
+                                        self.prev_action, self.terminate_on_fall, torque)  # fmt: skip
         out["obs"] = observation_kernel.observe(out["frames"], self.look, self.t, self.config.horizon)
         return out
 

@@ -21,6 +21,7 @@ import pybullet_data
 import torch
 
 from mhc.humanoid import spec
+from mhc.jit import compiled
 from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
@@ -94,6 +95,10 @@ class SimState:
         """The states at rows (an index or a slice)."""
         return SimState(*(getattr(self, f.name)[rows] for f in fields(SimState)))
 
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays themselves, in field order (dataclasses.astuple would copy them)."""
+        return self.root_pos, self.root_quat, self.root_lin_vel, self.root_ang_vel, self.joint_quat, self.dof_vel
+
 
 _first, _second = itemgetter(0), itemgetter(1)
 
@@ -153,6 +158,7 @@ class BulletWorld:
         self.joints = [first.joint_of_body[b] for b in self.bodies]
         self._gains()
         self._state_columns()
+        self._base_com = np.asarray(self.humanoids[0].base_com, dtype=np.float64)
         # Stable PD reads targetVelocities; left out, PyBullet does not treat them as zero (measured: the
         # hanging humanoid swings ~0.9 rad off its targets even at 240 Hz).
         self.zero_velocity = [[0.0] * len(f) for f in self.max_force]
@@ -357,6 +363,12 @@ class BulletWorld:
                 self._hinge_cols.append(col)
                 col += 1
         self._position_width = col
+        # per body: the first position column of its joint (4 for a ball joint, 1 for a hinge), -1 for none
+        self._joint_columns = np.full(spec.NUM_BODIES, -1, dtype=np.int64)
+        self._joint_columns[self._ball_bodies] = [c[0] for c in self._ball_cols]
+        self._joint_columns[self._hinge_bodies] = self._hinge_cols
+        self._joint_kinds = np.zeros(spec.NUM_BODIES, dtype=np.int64)
+        self._joint_kinds[self._ball_bodies], self._joint_kinds[self._hinge_bodies] = 1, 2
         widths = [4 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]
         ends = np.cumsum(widths).tolist()
         self._target_slices = list(zip([0, *ends[:-1]], ends, strict=True))
@@ -371,24 +383,13 @@ class BulletWorld:
         """Every humanoid's state (or only those in `indices`) as numpy arrays (N, ...), written into `out` when
         given (other rows untouched).
 
-        The PyBullet calls fill flat lists; the conversions run once, vectorised over the humanoids."""
-        rows = np.arange(len(self.humanoids)) if indices is None else np.asarray(indices)
+        The PyBullet calls fill flat lists; the conversions run once over the humanoids, in one compiled loop
+        (as numpy operations they were ~0.08 ms a read at N = 16, ~0.12 at N = 64)."""
+        rows = np.arange(len(self.humanoids)) if indices is None else np.asarray(indices, dtype=np.int64)
         out = out or empty_state(len(self.humanoids))
         base, positions, velocities = self._read_raw(rows)
-        quat, ang = base[:, 3:7], base[:, 10:13]
-        com = _rotate(quat, self.humanoids[0].base_com)  # the base frame is the pelvis COM frame
-        out.root_pos[rows] = base[:, 0:3] - com - self.offsets[rows]
-        out.root_quat[rows] = quat
-        out.root_ang_vel[rows] = ang
-        out.root_lin_vel[rows] = base[:, 7:10] - _cross(ang, com)  # of the pelvis frame
-        out.dof_vel[rows] = velocities
-        joint_quat = out.joint_quat[rows]
-        joint_quat[:, self._ball_bodies] = positions[:, self._ball_cols]
-        half = positions[:, self._hinge_cols] / 2.0
-        joint_quat[:, self._hinge_bodies] = 0.0
-        joint_quat[:, self._hinge_bodies, 1] = np.sin(half)
-        joint_quat[:, self._hinge_bodies, 3] = np.cos(half)
-        out.joint_quat[rows] = joint_quat
+        _state_from_raw(rows, base, positions, velocities, self._base_com, self.offsets, self._joint_kinds,
+                        self._joint_columns, *out.arrays())  # fmt: skip
         return out
 
     def _read_raw(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -434,6 +435,42 @@ class BulletWorld:
     def close(self) -> None:
         """Disconnect the client."""
         p.disconnect(self.client)
+
+
+@compiled
+def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, columns, root_pos, root_quat, lin_vel,
+                    ang_vel, joint_quat, dof_vel):  # fmt: skip
+    """BulletWorld.read_state's conversions of raw reads (K rows) into the state arrays at rows: the base is at the
+    pelvis COM (com, in the pelvis frame), the state's root at the pelvis frame; a ball joint's quaternion as it
+    is (kinds 1), a hinge's angle about +y as a quaternion (kinds 2); other bodies' rotations untouched."""
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        x, y, z, w = base[k, 3], base[k, 4], base[k, 5], base[k, 6]
+        # c = R(q) com: com + 2w (u x com) + 2 u x (u x com)
+        tx, ty, tz = 2.0 * (y * com[2] - z * com[1]), 2.0 * (z * com[0] - x * com[2]), 2.0 * (x * com[1] - y * com[0])
+        cx = com[0] + w * tx + (y * tz - z * ty)
+        cy = com[1] + w * ty + (z * tx - x * tz)
+        cz = com[2] + w * tz + (x * ty - y * tx)
+        ox, oy, oz = base[k, 10], base[k, 11], base[k, 12]
+        root_pos[i, 0], root_pos[i, 1], root_pos[i, 2] = (base[k, 0] - cx - offsets[i, 0], base[k, 1] - cy - offsets[i, 1],
+                                                          base[k, 2] - cz - offsets[i, 2])  # fmt: skip
+        root_quat[i, 0], root_quat[i, 1], root_quat[i, 2], root_quat[i, 3] = x, y, z, w
+        ang_vel[i, 0], ang_vel[i, 1], ang_vel[i, 2] = ox, oy, oz
+        # the pelvis frame's velocity: the COM's minus omega x c
+        lin_vel[i, 0] = base[k, 7] - (oy * cz - oz * cy)
+        lin_vel[i, 1] = base[k, 8] - (oz * cx - ox * cz)
+        lin_vel[i, 2] = base[k, 9] - (ox * cy - oy * cx)
+        for d in range(velocities.shape[1]):
+            dof_vel[i, d] = velocities[k, d]
+        for b in range(kinds.shape[0]):
+            c = columns[b]
+            if kinds[b] == 1:
+                for m in range(4):
+                    joint_quat[i, b, m] = positions[k, c + m]
+            elif kinds[b] == 2:
+                half = positions[k, c] / 2.0
+                joint_quat[i, b, 0], joint_quat[i, b, 1], joint_quat[i, b, 2], joint_quat[i, b, 3] = (
+                    0.0, np.sin(half), 0.0, np.cos(half))  # fmt: skip
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -74,6 +74,14 @@ def test_the_kernel_equals_after_physics_along_a_rollout(recorded):
     assert any(bool(_kernel(x)["fall"].any()) for x in recorded)  # the falls were exercised
 
 
+def test_the_kernel_on_the_pools_float64_arrays(recorded):
+    """The env passes the pool's arrays as they are (float64 state, bool contacts, float64 torques)."""
+    for inputs in recorded[::5]:
+        arrays = {**inputs, "state": tuple(x.double().numpy() for x in inputs["state"]),
+                  "contacts": inputs["contacts"].numpy(), "torque": inputs["torque"].double().numpy()}  # fmt: skip
+        _assert_close(_kernel(arrays), _reference(inputs))
+
+
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 def test_the_kernel_equals_after_physics_under_each_mask_preset(recorded, preset):
     """Each preset's mask on every frame: the cascade compares what the preset selects (rewards.py)."""
