@@ -223,17 +223,15 @@ class BulletWorld:
 
     def reset_commands(self, indices, state: SimState, rows) -> list[tuple]:
         """What reset_many sends PyBullet for each humanoid (its index, base position, orientation, linear and
-        angular velocity, joint positions and velocities), converted for all of them at once."""
+        angular velocity, joint positions and velocities), converted for all of them in one compiled loop (as
+        numpy operations, ~0.1-0.18 ms a call of 1-4 humanoids inside a step)."""
         rows, indices = np.asarray(rows, dtype=np.int64), np.asarray(indices, dtype=np.int64)
-        quat = state.root_quat[rows]
-        com = _rotate(quat, self.humanoids[0].base_com)  # PyBullet places the base, and gives its velocity, at the COM
-        omega = state.root_ang_vel[rows]
-        base_pos = (state.root_pos[rows] + self.offsets[indices] + com).tolist()
-        base_vel = (state.root_lin_vel[rows] + _cross(omega, com)).tolist()
-        targets = self.pd_targets_batch(state.joint_quat[rows])
-        velocities = [[v[a:b] for a, b in self._velocity_slices] for v in state.dof_vel[rows].tolist()]
-        return list(zip(indices.tolist(), base_pos, quat.tolist(), base_vel, omega.tolist(), targets, velocities,
-                        strict=True))  # fmt: skip
+        table = np.empty((len(rows), 13 + self._position_width))
+        _reset_rows(rows, indices, *state.arrays()[:5], self._base_com, self.offsets, self._joint_kinds,
+                    self._joint_columns, table)  # fmt: skip
+        velocities = state.dof_vel[rows].tolist()
+        return [(i, r[0:3], r[3:7], r[7:10], r[10:13], list(self._cut_targets(r[13:])), self._cut_dofs(v))
+                for i, r, v in zip(indices.tolist(), table.tolist(), velocities, strict=True)]  # fmt: skip
 
     def apply_resets(self, commands: list[tuple]) -> None:
         """Send reset_commands' resets to PyBullet."""
@@ -471,6 +469,35 @@ def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, colu
                 half = positions[k, c] / 2.0
                 joint_quat[i, b, 0], joint_quat[i, b, 1], joint_quat[i, b, 2], joint_quat[i, b, 3] = (
                     0.0, np.sin(half), 0.0, np.cos(half))  # fmt: skip
+
+
+@compiled
+def _reset_rows(rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat, com, offsets, kinds, columns, out):
+    """reset_commands' values of states at rows for humanoids at indices into out (K, 13 + W): the base (at the
+    pelvis COM, com in the pelvis frame) position, orientation, velocity and angular velocity, then the flat joint
+    positions (a ball joint's quaternion, kinds 1; a hinge's twist angle about +y, kinds 2)."""
+    for k in range(rows.shape[0]):
+        r, i = rows[k], indices[k]
+        x, y, z, w = root_quat[r, 0], root_quat[r, 1], root_quat[r, 2], root_quat[r, 3]
+        tx, ty, tz = 2.0 * (y * com[2] - z * com[1]), 2.0 * (z * com[0] - x * com[2]), 2.0 * (x * com[1] - y * com[0])
+        cx = com[0] + w * tx + (y * tz - z * ty)
+        cy = com[1] + w * ty + (z * tx - x * tz)
+        cz = com[2] + w * tz + (x * ty - y * tx)
+        ox, oy, oz = ang_vel[r, 0], ang_vel[r, 1], ang_vel[r, 2]
+        out[k, 0], out[k, 1], out[k, 2] = (root_pos[r, 0] + offsets[i, 0] + cx, root_pos[r, 1] + offsets[i, 1] + cy,
+                                           root_pos[r, 2] + offsets[i, 2] + cz)  # fmt: skip
+        out[k, 3], out[k, 4], out[k, 5], out[k, 6] = x, y, z, w
+        out[k, 7] = lin_vel[r, 0] + (oy * cz - oz * cy)
+        out[k, 8] = lin_vel[r, 1] + (oz * cx - ox * cz)
+        out[k, 9] = lin_vel[r, 2] + (ox * cy - oy * cx)
+        out[k, 10], out[k, 11], out[k, 12] = ox, oy, oz
+        for b in range(kinds.shape[0]):
+            c = 13 + columns[b]
+            if kinds[b] == 1:
+                for m in range(4):
+                    out[k, c + m] = joint_quat[r, b, m]
+            elif kinds[b] == 2:
+                out[k, c] = 2.0 * np.arctan2(joint_quat[r, b, 1], joint_quat[r, b, 3])
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
