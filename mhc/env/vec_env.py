@@ -159,6 +159,9 @@ class HumanoidVecEnv:
         self._all_started = False
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
+        # numpy views of the buffers the compiled post-physics kernel reads (they are only ever written in place):
+        # converted every step they were ~15 us of its ~70 at N = 16
+        self._kernel_buffers = tuple(x.numpy() for x in (self.directive, self.mask, self.t, self.terminate_on_fall))
 
     @staticmethod
     def observation_size_for(config: EnvConfig) -> int:
@@ -304,8 +307,9 @@ class HumanoidVecEnv:
             torque = pool.torque_l1
         else:
             torque = self.torque(target_quat, *(torch.from_numpy(x).float() for x in state[4:]))
-        out = step_kernel.after_physics(state, pool.contacts, self.directive, self.mask, self.t, action,
-                                        self.prev_action, self.terminate_on_fall, torque)  # fmt: skip
+        directive, mask, t, terminate_on_fall = self._kernel_buffers
+        out = step_kernel.after_physics(state, pool.contacts, directive, mask, t, action, self.prev_action,
+                                        terminate_on_fall, torque)  # fmt: skip
         out["obs"] = observation_kernel.observe(out["frames"], self.look, self.t, self.config.horizon)
         return out
 
