@@ -26,10 +26,10 @@ def checked_actions(action, num_envs: int) -> torch.Tensor:
     """Actions (num_envs, 28) as a detached float32 tensor. Any other shape is a ValueError (a single (28,) row
     would broadcast to every env), and so are non-finite values, naming the envs: a NaN action reaches PyBullet's
     targets and, through the energy cost, the rewards of that step and the next."""
-    action = torch.as_tensor(action).detach().float()
+    action = torch.as_tensor(action).detach().float().cpu()  # the env and its kernels run on the CPU
     if action.shape != (num_envs, spec.NUM_DOFS):
         raise ValueError(f"actions must be ({num_envs}, {spec.NUM_DOFS}), a row per env, got {tuple(action.shape)}")
-    if not bool(torch.isfinite(action).all()):
+    if not np.isfinite(action.numpy()).all():  # numpy's check: ~2 us against torch's ~8
         bad = torch.nonzero(~torch.isfinite(action).all(1)).squeeze(1).tolist()
         raise ValueError(f"actions of {env_list(bad)} are not finite (NaN or inf)")
     return action
