@@ -322,7 +322,7 @@ def main() -> None:
     parser.add_argument("--actuator", default="stable_pd", choices=ACTUATORS)
     parser.add_argument("--solver", default="batched", choices=STABLE_PD_SOLVERS, help="the env's stable PD")
     parser.add_argument("--bare-solver", default="bullet", choices=STABLE_PD_SOLVERS, help="the bare loops' stable PD")
-    parser.add_argument("--compiled", action="store_true", help="the env's post-physics work torch.compile'd")
+    parser.add_argument("--compiled", action="store_true", help="the env's numba kernels (actions, post-physics)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64], help="N envs per worker")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], choices=[1, 2], help="P worker counts")
     args = parser.parse_args()
@@ -342,7 +342,7 @@ def main() -> None:
     deepmimic_240.close()
     print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator} "
           f"(the env's stable PD: {args.solver}; the bare loops': {args.bare_solver}), "
-          f"post-physics {'compiled' if args.compiled else 'eager'}; each row interleaves the env, the replay of its "
+          f"env kernels {'compiled' if args.compiled else 'eager'}; each row interleaves the env, the replay of its "
           f"PyBullet work, the settled bare loop and DeepMimic's env at 60 Hz in 0.5 s slices ({args.seconds:g} s of "
           f"each), ratios are medians over the slices")  # fmt: skip
     print(f"pybullet's DeepMimic env at its default 240 Hz: {steps / elapsed:.0f} control steps/s")

@@ -37,7 +37,7 @@ class EnvSection:
     playback run the controller in the physics it was trained in; stable_pd_solver: who computes stable PD
     ("batched": all humanoids in one compiled call, the energy cost from the applied torques; "bullet": PyBullet's
     call per humanoid, the same physics within 1e-9, the energy from the PD-law estimate); compiled: the env's
-    compiled kernels (EnvConfig.compiled: the post-physics work in numba, the action map torch.compile'd)."""
+    compiled kernels (EnvConfig.compiled: the action map and the post-physics work as numba loops)."""
 
     envs_per_worker: int = 32
     workers: int = 1
