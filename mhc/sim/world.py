@@ -159,6 +159,7 @@ class BulletWorld:
         self._gains()
         self._state_columns()
         self._base_com = np.asarray(self.humanoids[0].base_com, dtype=np.float64)
+        self._row_of_body = {h.id: i for i, h in enumerate(self.humanoids)}
         # Stable PD reads targetVelocities; left out, PyBullet does not treat them as zero (measured: the
         # hanging humanoid swings ~0.9 rad off its targets even at 240 Hz).
         self.zero_velocity = [[0.0] * len(f) for f in self.max_force]
@@ -414,9 +415,13 @@ class BulletWorld:
         """(N, J) bool: which bodies touch the ground plane, written into `out` when given."""
         out = np.zeros((len(self.humanoids), spec.NUM_BODIES), dtype=bool) if out is None else out
         out[:] = False
-        for i, h in enumerate(self.humanoids):
-            for contact in p.getContactPoints(h.id, self.plane, physicsClientId=self.client):
-                out[i, h.body_of_link.get(contact[3], 0)] = True
+        row_of, body_of_link = self._row_of_body, self.humanoids[0].body_of_link  # one model for all humanoids
+        # one call for every contact of the plane (PyBullet reports the asked-for body as A): ~40 us at N = 16
+        # against ~60 for a call per humanoid
+        for contact in p.getContactPoints(bodyA=self.plane, physicsClientId=self.client):
+            row = row_of.get(contact[2])
+            if row is not None:
+                out[row, body_of_link.get(contact[4], 0)] = True
         return out
 
     def save_snapshot(self, path: str) -> None:

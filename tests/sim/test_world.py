@@ -153,3 +153,26 @@ def test_physics_config_checks_the_rates():
         _ = PhysicsConfig(physics_hz=50, control_hz=30).substeps
     with pytest.raises(ValueError, match="actuator must be one of"):
         PhysicsConfig(actuator="torque")
+
+
+def test_ground_contacts_match_pybullets_contacts_of_each_humanoid():
+    """The plane's contacts in one call, against PyBullet's query per humanoid and plane (humanoids driven with
+    random targets until some lie on the ground)."""
+    import pybullet as p
+
+    rng = np.random.default_rng(0)
+    world = BulletWorld(6, PhysicsConfig())
+    try:
+        for _ in range(40):
+            world.step_flat(
+                world.flat_targets(np.tile([0.0, 0.0, 0.0, 1.0], (6, 15, 1)) + rng.normal(0, 0.5, (6, 15, 4)))
+            )
+        expected = np.zeros((6, 15), dtype=bool)
+        for i, h in enumerate(world.humanoids):
+            for contact in p.getContactPoints(h.id, world.plane, physicsClientId=world.client):
+                expected[i, h.body_of_link.get(contact[3], 0)] = True
+        got = world.ground_contacts()
+    finally:
+        world.close()
+    assert np.array_equal(got, expected)
+    assert expected[:, [b for b in range(15) if b not in (11, 14)]].any()  # bodies other than the feet touch
