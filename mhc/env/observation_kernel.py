@@ -56,7 +56,8 @@ class ObservationTables:
         return ObservationTables(
             as_int([column("root_pos"), column("root_quat"), POSE_SIZE, width]), as_int(copies), as_int(copy_dst),
             as_int(turns), as_int(range(1, 1 + 3 * len(turns), 3)), as_int([x for x, _, _ in pairs]),
-            as_int([LOOK_GIVEN_X.start + k for _, k, _ in pairs]), as_int([LOOK_GIVEN_Y.start + k for _, k, _ in pairs]),
+            as_int([LOOK_GIVEN_X.start + k for _, k, _ in pairs]),
+            as_int([LOOK_GIVEN_Y.start + k for _, k, _ in pairs]),
             np.asarray([point for _, _, point in pairs], dtype=np.bool_),
         )  # fmt: skip
 

@@ -287,6 +287,11 @@ def after_physics(state: tuple, contacts, directive: torch.Tensor, mask: torch.T
     as_array = lambda x: x.contiguous().numpy() if isinstance(x, torch.Tensor) else x  # noqa: E731
     arrays = [as_array(x) for x in (*state, contacts, directive, mask, t, action, prev_action, terminate_on_fall,
                                     torque_l1)]  # fmt: skip
+    times = arrays[9]
+    if any(x.shape[0] != n for x in arrays) or times.min() < 0 or times.max() >= arrays[7].shape[1]:  # numba does
+        # not check bounds
+        raise ValueError(f"step kernel: inputs of {n} envs at times {times.min()}..{times.max()} do not fit "
+                         f"{tuple(arrays[7].shape)} directives, or their env counts differ")  # fmt: skip
     _after_physics(*arrays, *TABLES, frames.numpy(), floats.numpy(), flags.numpy())
     out = {name: floats[:, k] for k, name in enumerate(FLOATS)}
     return {"frames": frames, **out, "fall": flags[:, 0], "invalid": flags[:, 1]}

@@ -38,8 +38,8 @@ class EnvConfig:
     after that, as the episode reaches them (at N = 64 under random actions, heads of 32 ran 2-3 % faster than 64,
     24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames); compiled: for long runs, the action
     map and the post-physics work (after_physics) as numba loops (ActionMap.to_pd_targets_compiled,
-    mhc.env.step_kernel, mhc.env.observation_kernel): compiled in seconds once, loaded from numba's cache after
-    that, and ~5 ms a step faster at N = 64 than eager torch."""
+    mhc.env.step_kernel, mhc.env.observation_kernel), equal to the eager torch code at float32 rounding: ~23 s to
+    compile on a machine's first use, ~1 s to load from numba's cache after that."""
 
     horizon: int = 10
     episode_length: int = 300

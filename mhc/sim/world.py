@@ -455,8 +455,9 @@ def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, colu
         cy = com[1] + w * ty + (z * tx - x * tz)
         cz = com[2] + w * tz + (x * ty - y * tx)
         ox, oy, oz = base[k, 10], base[k, 11], base[k, 12]
-        root_pos[i, 0], root_pos[i, 1], root_pos[i, 2] = (base[k, 0] - cx - offsets[i, 0], base[k, 1] - cy - offsets[i, 1],
-                                                          base[k, 2] - cz - offsets[i, 2])  # fmt: skip
+        root_pos[i, 0] = base[k, 0] - cx - offsets[i, 0]
+        root_pos[i, 1] = base[k, 1] - cy - offsets[i, 1]
+        root_pos[i, 2] = base[k, 2] - cz - offsets[i, 2]
         root_quat[i, 0], root_quat[i, 1], root_quat[i, 2], root_quat[i, 3] = x, y, z, w
         ang_vel[i, 0], ang_vel[i, 1], ang_vel[i, 2] = ox, oy, oz
         # the pelvis frame's velocity: the COM's minus omega x c

@@ -34,7 +34,8 @@ def recorded(deepmimic_dataset):
                 "state": state_tensors(env.pool.state), "contacts": torch.from_numpy(env.pool.contacts.copy()),
                 "directive": env.directive.clone(), "mask": env.mask.clone(), "look": env.look.clone(),
                 "t": env.t.clone(), "action": action, "prev_action": env.prev_action.clone(),
-                "terminate_on_fall": env.terminate_on_fall.clone(), "torque": torch.from_numpy(env.pool.torque_l1).float(),
+                "terminate_on_fall": env.terminate_on_fall.clone(),
+                "torque": torch.from_numpy(env.pool.torque_l1).float(),
             })  # fmt: skip
             return work(action, target_quat)
 
@@ -104,3 +105,10 @@ def test_a_blown_up_env_takes_the_directive_frame_and_no_torque(recorded):
     assert torch.equal(got["frames"][2], inputs["directive"][rows, inputs["t"]][2])
     assert got["torque_l1"][2] == 0.0 and got["torque_l1"][5] == 0.0
     assert torch.isfinite(got["reward"]).all()
+
+
+def test_a_time_past_the_directive_is_refused(recorded):
+    inputs = {**recorded[0], "t": recorded[0]["t"].clone()}
+    inputs["t"][3] = inputs["directive"].shape[1]
+    with pytest.raises(ValueError, match="do not fit"):
+        _kernel(inputs)
