@@ -284,7 +284,7 @@ def after_physics(state: tuple, contacts, directive: torch.Tensor, mask: torch.T
     n = t.shape[0]
     frames, floats = torch.empty(n, LAYOUT.size), torch.empty(n, len(FLOATS))
     flags = torch.empty(n, 2, dtype=torch.bool)
-    as_array = lambda x: x.contiguous().numpy() if isinstance(x, torch.Tensor) else x  # noqa: E731
+    as_array = lambda x: x.contiguous().numpy() if isinstance(x, torch.Tensor) else x
     arrays = [as_array(x) for x in (*state, contacts, directive, mask, t, action, prev_action, terminate_on_fall,
                                     torque_l1)]  # fmt: skip
     times = arrays[9]

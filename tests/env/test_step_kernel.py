@@ -48,7 +48,7 @@ def recorded(deepmimic_dataset):
 
 def _reference(x: dict) -> dict:
     """torch's after_physics in float64."""
-    double = lambda v: v.double() if v.is_floating_point() else v  # noqa: E731
+    double = lambda v: v.double() if v.is_floating_point() else v
     return after_physics(tuple(double(v) for v in x["state"]), x["contacts"], double(x["directive"]), x["mask"],
                          double(x["look"]), x["t"], double(x["action"]), double(x["prev_action"]), None,
                          x["terminate_on_fall"], None, 10, double(x["torque"]))  # fmt: skip
