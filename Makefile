@@ -53,3 +53,4 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(OUT) .pytest_cache
+	find mhc -path '*/__pycache__/*.nb[ic]' -delete  # numba's caches (see mhc/jit.py)

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from mhc.humanoid import spec
-from mhc.jit import compiled
+from mhc.jit import BALL, HINGE, compiled
 from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.rotations import quat_conjugate, quat_mul
 from mhc.sim.world import pd_target_sources
@@ -63,7 +63,7 @@ class ActionMap:
         kind, first, column = (np.zeros(spec.NUM_BODIES, np.int64) for _ in range(3))
         width = 0
         for body, joint_kind, start in dof_slots():  # pd_target_sources' order
-            kind[body], first[body], column[body] = (1 if joint_kind == "ball" else 2), start, width
+            kind[body], first[body], column[body] = (BALL if joint_kind == "ball" else HINGE), start, width
             width += 4 if joint_kind == "ball" else 1
         self._tables = (*(x.numpy() for x in (self.mid, self.half, self.lower, self.upper)), kind, first, column)
 
@@ -97,8 +97,8 @@ class ActionMap:
 @compiled
 def _pd_targets(action, mid, half, lower, upper, kind, first, column, joint_quat, flat):
     """ActionMap.to_pd_targets of actions (N, D) into joint_quat (N, J, 4) and flat (N, W), in float32 as torch:
-    kind 1 a ball joint (its quaternion exp(v) at flat[column:column + 4]), 2 a hinge (its angle at flat[column]),
-    0 no joint (the identity)."""
+    kind BALL a ball joint (its quaternion exp(v) at flat[column:column + 4]), HINGE a hinge (its angle at
+    flat[column]), FIXED no joint (the identity)."""
     f32 = np.float32
     dof = np.empty(action.shape[1], dtype=np.float32)
     for i in range(action.shape[0]):
@@ -107,17 +107,17 @@ def _pd_targets(action, mid, half, lower, upper, kind, first, column, joint_quat
             dof[d] = min(max(mid[d] + a * half[d], lower[d]), upper[d])
         for j in range(kind.shape[0]):
             x, y, z, w = f32(0.0), f32(0.0), f32(0.0), f32(1.0)
-            if kind[j] == 1:
+            if kind[j] == BALL:
                 v0, v1, v2 = dof[first[j]], dof[first[j] + 1], dof[first[j] + 2]
                 angle = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
                 scale = f32(0.5) - angle * angle / f32(48.0) if angle < 1e-4 else np.sin(angle / f32(2.0)) / angle
                 x, y, z, w = v0 * scale, v1 * scale, v2 * scale, np.cos(angle / f32(2.0))
-            elif kind[j] == 2:
+            elif kind[j] == HINGE:
                 half_angle = dof[first[j]] / f32(2.0)
                 y, w = np.sin(half_angle), np.cos(half_angle)
                 flat[i, column[j]] = dof[first[j]]
             joint_quat[i, j, 0], joint_quat[i, j, 1], joint_quat[i, j, 2], joint_quat[i, j, 3] = x, y, z, w
-            if kind[j] == 1:
+            if kind[j] == BALL:
                 for k in range(4):
                     flat[i, column[j] + k] = joint_quat[i, j, k]
 

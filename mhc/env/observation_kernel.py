@@ -13,7 +13,7 @@ Why: inside the compiled post-physics kernel the observation was ~0.35-0.42 ms a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -62,8 +62,8 @@ class ObservationTables:
         )  # fmt: skip
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        return (self.scalars, self.copy_src, self.copy_dst, self.turn_src, self.turn_dst, self.pair_x,
-                self.pair_given_x, self.pair_given_y, self.pair_point)  # fmt: skip
+        """The tables in field order, as the kernel takes them."""
+        return tuple(getattr(self, f.name) for f in fields(self))
 
 
 TABLES = ObservationTables.build()

@@ -19,12 +19,11 @@ import torch
 
 from mhc.env import termination
 from mhc.humanoid import spec
-from mhc.jit import compiled, compiled_inline
+from mhc.jit import BALL, FIXED, HINGE, compiled, compiled_inline
 from mhc.kinematics import dof_slots
 from mhc.layout import LAYOUT
 from mhc.rewards import GATE
 
-FIXED, BALL, HINGE = 0, 1, 2
 EPS = 1e-9  # mhc.rotations' clamp of norms
 _CHANNELS = ("root_pos", "root_quat", "root_rot6d", "root_lin_vel", "root_ang_vel", "root_heading", "dof_pos",
              "dof_vel", "joint_rot6d", "local_pos", "global_pos", "global_rot6d")  # fmt: skip

@@ -33,9 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from mhc.jit import compiled, compiled_inline
+from mhc.jit import BALL, FIXED, HINGE, compiled, compiled_inline
 
-FIXED, BALL, HINGE = 0, 1, 2
 _KIND = {p.JOINT_SPHERICAL: BALL, p.JOINT_REVOLUTE: HINGE}
 GRAVITY = 9.81
 _INERTIA_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))

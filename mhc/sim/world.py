@@ -21,7 +21,7 @@ import pybullet_data
 import torch
 
 from mhc.humanoid import spec
-from mhc.jit import compiled
+from mhc.jit import BALL, HINGE, compiled, compiled_inline
 from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
@@ -367,7 +367,7 @@ class BulletWorld:
         self._joint_columns[self._ball_bodies] = [c[0] for c in self._ball_cols]
         self._joint_columns[self._hinge_bodies] = self._hinge_cols
         self._joint_kinds = np.zeros(spec.NUM_BODIES, dtype=np.int64)
-        self._joint_kinds[self._ball_bodies], self._joint_kinds[self._hinge_bodies] = 1, 2
+        self._joint_kinds[self._ball_bodies], self._joint_kinds[self._hinge_bodies] = BALL, HINGE
         widths = [4 if kinds[b] == p.JOINT_SPHERICAL else 1 for b in self.bodies]
         ends = np.cumsum(widths).tolist()
         self._target_slices = list(zip([0, *ends[:-1]], ends, strict=True))
@@ -440,20 +440,24 @@ class BulletWorld:
         p.disconnect(self.client)
 
 
+@compiled_inline
+def _com_offset(x, y, z, w, com):
+    """The pelvis COM's offset from the pelvis frame in the world, R(q) com: com + 2w (u x com) + 2 u x (u x com),
+    u = (x, y, z); PyBullet places the base, and gives its velocity, at the COM."""
+    tx, ty, tz = 2.0 * (y * com[2] - z * com[1]), 2.0 * (z * com[0] - x * com[2]), 2.0 * (x * com[1] - y * com[0])
+    return com[0] + w * tx + (y * tz - z * ty), com[1] + w * ty + (z * tx - x * tz), com[2] + w * tz + (x * ty - y * tx)
+
+
 @compiled
 def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, columns, root_pos, root_quat, lin_vel,
                     ang_vel, joint_quat, dof_vel):  # fmt: skip
     """BulletWorld.read_state's conversions of raw reads (K rows) into the state arrays at rows: the base is at the
     pelvis COM (com, in the pelvis frame), the state's root at the pelvis frame; a ball joint's quaternion as it
-    is (kinds 1), a hinge's angle about +y as a quaternion (kinds 2); other bodies' rotations untouched."""
+    is (kinds BALL), a hinge's angle about +y as a quaternion (kinds HINGE); other bodies' rotations untouched."""
     for k in range(rows.shape[0]):
         i = rows[k]
         x, y, z, w = base[k, 3], base[k, 4], base[k, 5], base[k, 6]
-        # c = R(q) com: com + 2w (u x com) + 2 u x (u x com)
-        tx, ty, tz = 2.0 * (y * com[2] - z * com[1]), 2.0 * (z * com[0] - x * com[2]), 2.0 * (x * com[1] - y * com[0])
-        cx = com[0] + w * tx + (y * tz - z * ty)
-        cy = com[1] + w * ty + (z * tx - x * tz)
-        cz = com[2] + w * tz + (x * ty - y * tx)
+        cx, cy, cz = _com_offset(x, y, z, w, com)
         ox, oy, oz = base[k, 10], base[k, 11], base[k, 12]
         root_pos[i, 0] = base[k, 0] - cx - offsets[i, 0]
         root_pos[i, 1] = base[k, 1] - cy - offsets[i, 1]
@@ -468,10 +472,10 @@ def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, colu
             dof_vel[i, d] = velocities[k, d]
         for b in range(kinds.shape[0]):
             c = columns[b]
-            if kinds[b] == 1:
+            if kinds[b] == BALL:
                 for m in range(4):
                     joint_quat[i, b, m] = positions[k, c + m]
-            elif kinds[b] == 2:
+            elif kinds[b] == HINGE:
                 half = positions[k, c] / 2.0
                 joint_quat[i, b, 0], joint_quat[i, b, 1], joint_quat[i, b, 2], joint_quat[i, b, 3] = (
                     0.0, np.sin(half), 0.0, np.cos(half))  # fmt: skip
@@ -481,14 +485,11 @@ def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, colu
 def _reset_rows(rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat, com, offsets, kinds, columns, out):
     """reset_commands' values of states at rows for humanoids at indices into out (K, 13 + W): the base (at the
     pelvis COM, com in the pelvis frame) position, orientation, velocity and angular velocity, then the flat joint
-    positions (a ball joint's quaternion, kinds 1; a hinge's twist angle about +y, kinds 2)."""
+    positions (a ball joint's quaternion, kinds BALL; a hinge's twist angle about +y, kinds HINGE)."""
     for k in range(rows.shape[0]):
         r, i = rows[k], indices[k]
         x, y, z, w = root_quat[r, 0], root_quat[r, 1], root_quat[r, 2], root_quat[r, 3]
-        tx, ty, tz = 2.0 * (y * com[2] - z * com[1]), 2.0 * (z * com[0] - x * com[2]), 2.0 * (x * com[1] - y * com[0])
-        cx = com[0] + w * tx + (y * tz - z * ty)
-        cy = com[1] + w * ty + (z * tx - x * tz)
-        cz = com[2] + w * tz + (x * ty - y * tx)
+        cx, cy, cz = _com_offset(x, y, z, w, com)
         ox, oy, oz = ang_vel[r, 0], ang_vel[r, 1], ang_vel[r, 2]
         out[k, 0], out[k, 1], out[k, 2] = (root_pos[r, 0] + offsets[i, 0] + cx, root_pos[r, 1] + offsets[i, 1] + cy,
                                            root_pos[r, 2] + offsets[i, 2] + cz)  # fmt: skip
@@ -499,25 +500,11 @@ def _reset_rows(rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat
         out[k, 10], out[k, 11], out[k, 12] = ox, oy, oz
         for b in range(kinds.shape[0]):
             c = 13 + columns[b]
-            if kinds[b] == 1:
+            if kinds[b] == BALL:
                 for m in range(4):
                     out[k, c + m] = joint_quat[r, b, m]
-            elif kinds[b] == 2:
+            elif kinds[b] == HINGE:
                 out[k, c] = 2.0 * np.arctan2(joint_quat[r, b, 1], joint_quat[r, b, 3])
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b over the last axis, equal to np.cross bit for bit at ~6 µs a call instead of ~16 (the env calls it
-    3 times a step and 3 times a reset)."""
-    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
-
-
-def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate the vector v (3,) by each quaternion (N, 4) xyzw: v + 2w (u × v) + 2 u × (u × v)."""
-    u, w = quat[:, :3], quat[:, 3:4]
-    t = 2.0 * _cross(u, v)
-    return v + w * t + _cross(u, t)
 
 
 def state_from_frames(frames) -> SimState:
