@@ -1,7 +1,8 @@
 """M+: the dataset plus its upper/lower-body combinations and in-plane (yaw) rotations.
 
 `combine(a, b)` and `rotate_yaw(m, angle)` build consistent motions through FK; `yaw_frames` is the same yaw as a
-direct transform of the channels (no FK), for the episode sampler's hot path, and is tested against FK.
+direct transform of the channels (no FK), tested against FK; `copy_yawed` does it while copying frames, in one
+compiled pass a frame, for the episode sampler's hot path.
 `MPlus` is the index of (lower, upper) clip pairs; combined clips are built on demand and cached.
 """
 
@@ -20,6 +21,7 @@ import torch
 
 from mhc.dataset import Dataset, load_dataset
 from mhc.humanoid import spec
+from mhc.jit import compiled
 from mhc.layout import LAYOUT
 from mhc.motion import Motion, compute_frames
 from mhc.npzfile import read_npz_checked, write_npz_atomic
@@ -152,6 +154,50 @@ def yaw_frames(
     quat = LAYOUT.view(out, "root_quat")
     quat[:] = quat_mul(yaw_quat(angle), quat)
     return out
+
+
+@cache
+def _yaw_tables() -> tuple[np.ndarray, np.ndarray, int, int]:
+    """planar_pairs as the compiled copy takes them, and the root quaternion's first column."""
+    x_idx, y_idx, num_points = planar_pairs()
+    return x_idx.numpy(), y_idx.numpy(), num_points, LAYOUT.indices("root_quat")[0]
+
+
+@compiled
+def _copy_yawed(src, first, out, angle, px, py, gx, gy, x_idx, y_idx, num_points, quat):
+    """out[k] = src[first + k] turned as yaw_frames turns it, in float32 arithmetic as torch's."""
+    a = np.float32(angle)
+    c, s = np.cos(a), np.sin(a)
+    px, py, gx, gy = np.float32(px), np.float32(py), np.float32(gx), np.float32(gy)
+    hz, hw = np.sin(a / np.float32(2.0)), np.cos(a / np.float32(2.0))  # the yaw quaternion (0, 0, hz, hw)
+    for k in range(out.shape[0]):
+        row, frame = out[k], src[first + k]
+        row[:] = frame
+        for p in range(x_idx.shape[0]):
+            x, y = frame[x_idx[p]], frame[y_idx[p]]
+            if p < num_points:
+                x, y = x - px, y - py
+            new_x, new_y = c * x - s * y, s * x + c * y
+            if p < num_points:
+                new_x, new_y = new_x + gx, new_y + gy
+            row[x_idx[p]], row[y_idx[p]] = new_x, new_y
+        bx, by, bz, bw = frame[quat], frame[quat + 1], frame[quat + 2], frame[quat + 3]
+        row[quat] = hw * bx - hz * by  # quat_mul((0, 0, hz, hw), b)
+        row[quat + 1] = hw * by + hz * bx
+        row[quat + 2] = hw * bz + hz * bw
+        row[quat + 3] = hw * bw - hz * bz
+
+
+def copy_yawed(src: np.ndarray, first: int, out: np.ndarray, angle: float, pivot: tuple[float, float],
+               target: tuple[float, float]) -> None:  # fmt: skip
+    """Frames src[first : first + len(out)] (float32 (T, F) arrays) into out, turned by angle about the vertical
+    through pivot (x, y) and moved so the pivot lands on target: what yaw_frames gives for the same frames, to
+    float32 rounding, without the copy and the turn each passing over the frames (~3x faster here)."""
+    if out.ndim != 2 or src.ndim != 2 or out.shape[1] != LAYOUT.size or src.shape[1] != LAYOUT.size:
+        raise ValueError(f"copy_yawed: frames {src.shape} and out {out.shape} must be (T, {LAYOUT.size})")
+    if first < 0 or first + out.shape[0] > src.shape[0]:
+        raise ValueError(f"copy_yawed: frames {first}..{first + out.shape[0] - 1} outside the {src.shape[0]} given")
+    _copy_yawed(src, first, out, angle, *pivot, *target, *_yaw_tables())
 
 
 @dataclass

@@ -15,14 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from mhc.augment import MPlus, loop_to_length, yaw_frames
+from mhc.augment import MPlus, copy_yawed, loop_to_length
 from mhc.layout import LAYOUT
 from mhc.masks import MaskSampler, preset_mask
 from mhc.npzfile import layout_array, read_npz_checked, write_npz_atomic
 
 FALLEN_VERSION = "mhc-fallen-1"
 _ROOT_XY = LAYOUT.indices("root_pos", components=[0, 1])
-_BLOCK = 16  # episodes turned per pass: ~2 MB of frames, which stays in cache (measured fastest here)
 RECIPES_PER_PIECE = 8  # recipes drawn between two yields of draw_in_pieces: ~0.4 ms here
 
 
@@ -169,19 +168,18 @@ class EpisodeSampler:
         return DrawnEpisodes(init, mask, preset, fallen, recipes, self.length)
 
     def frames(self, recipes: list, lo: int, hi: int) -> torch.Tensor:
-        """Directive frames lo..hi-1 (n, hi - lo, F) of drawn episodes' recipes: the pieces' raw frames copied,
-        then turned, block by block while the block is still in cache."""
-        length = hi - lo
-        directive = torch.empty(len(recipes), length, LAYOUT.size)
-        for start in range(0, len(recipes), _BLOCK):
-            block = directive[start : start + _BLOCK]
-            count = block.shape[0]
-            angle, pivot, target = np.empty((count, length)), np.empty((count, length, 2)), np.empty((count, length, 2))
-            for i in range(count):
-                self._write(recipes[start + i], lo, hi, block[i], angle[i], pivot[i], target[i])
-            rows = count * length
-            params = [torch.from_numpy(a).float().reshape(rows, -1) for a in (angle, pivot, target)]
-            yaw_frames(block.view(rows, -1), params[0][:, 0], params[1], params[2], inplace=True)
+        """Directive frames lo..hi-1 (n, hi - lo, F) of drawn episodes' recipes: each piece's raw frames copied
+        and turned in one pass (copy_yawed)."""
+        directive = torch.empty(len(recipes), hi - lo, LAYOUT.size)
+        out = directive.numpy()
+        for i, recipe in enumerate(recipes):
+            offset = 0
+            for entry, start, count, a, px, py, gx, gy in recipe:
+                a0, a1 = max(lo, offset), min(hi, offset + count)
+                if a0 < a1:
+                    frames = self.mplus.get(entry).frames.numpy()
+                    copy_yawed(frames, start + a0 - offset, out[i, a0 - lo : a1 - lo], a, (px, py), (gx, gy))
+                offset += count
         return directive
 
     def _entries(self, n: int) -> np.ndarray:
@@ -214,19 +212,6 @@ class EpisodeSampler:
             k += 1
         return pieces
 
-    def _write(self, recipe: list[tuple], lo: int, hi: int, out: torch.Tensor, angle: np.ndarray, pivot: np.ndarray,
-               target: np.ndarray) -> None:  # fmt: skip
-        """Copy the raw frames lo..hi-1 of a recipe into out (hi - lo, F) and write each frame's yaw, pivot and
-        target."""
-        offset = 0
-        for entry, start, count, a, px, py, gx, gy in recipe:
-            a0, a1 = max(lo, offset), min(hi, offset + count)
-            if a0 < a1:
-                motion = self.mplus.get(entry)
-                out[a0 - lo : a1 - lo] = motion.frames[start + a0 - offset : start + a1 - offset]
-                angle[a0 - lo : a1 - lo], pivot[a0 - lo : a1 - lo], target[a0 - lo : a1 - lo] = a, (px, py), (gx, gy)
-            offset += count
-
     def _root_xy(self, motion) -> np.ndarray:
         """Root xy (T, 2) of an M+ motion as numpy, cached by identity (pieces need only their two ends)."""
         key = id(motion)
@@ -236,18 +221,22 @@ class EpisodeSampler:
 
     def _initial_states(self, n: int, start_xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(n, F) initial states at the directive starts, and which are fallen poses."""
-        fallen = torch.from_numpy(self.rng.random(n) < self.p_fallen)
+        fallen = self.rng.random(n) < self.p_fallen
         entries = self._entries(n)
-        states = []
+        sources = []  # (frames as a numpy array, row) of each state, with the same draws in the same order as ever
         for i in range(n):
             if fallen[i]:
-                states.append(self.fallen[int(self.rng.integers(0, self.fallen.shape[0]))])
+                sources.append((self.fallen.numpy(), int(self.rng.integers(0, self.fallen.shape[0]))))
             else:
                 motion = self.mplus.get(int(entries[i]))
-                states.append(motion.frames[int(self.rng.integers(0, motion.num_frames))])
-        states = torch.stack(states)
-        angle = torch.from_numpy(self.rng.uniform(0.0, 2.0 * math.pi, n)).float()
-        return yaw_frames(states, angle, states[:, _ROOT_XY], start_xy), fallen
+                sources.append((motion.frames.numpy(), int(self.rng.integers(0, motion.num_frames))))
+        angle = self.rng.uniform(0.0, 2.0 * math.pi, n).astype(np.float32).tolist()  # float32, as torch turns them
+        states, xy = torch.empty(n, LAYOUT.size), start_xy.tolist()
+        out = states.numpy()
+        for i, (frames, row) in enumerate(sources):
+            pivot = (frames[row, _ROOT_XY[0]], frames[row, _ROOT_XY[1]])
+            copy_yawed(frames, row, out[i : i + 1], angle[i], pivot, xy[i])
+        return states, torch.from_numpy(fallen)
 
     def evaluation(
         self, entry: int, start: int = 0, mask: str | torch.Tensor = "full", length: int | None = None

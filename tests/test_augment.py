@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -12,6 +13,7 @@ from mhc.augment import (
     MPlus,
     build_pairs,
     combine,
+    copy_yawed,
     load_mplus,
     loop_to_length,
     rotate_yaw,
@@ -81,6 +83,35 @@ def test_fast_yaw_equals_the_fk_rotation_on_every_channel(deepmimic_dataset):
 
     LAYOUT.view(slow, "global_pos")[..., :2] += torch.tensor([3.0, -2.0])
     assert torch.allclose(fast, slow, atol=1e-4)
+
+
+def test_the_compiled_copy_turns_frames_as_the_fast_yaw_does(deepmimic_dataset):
+    """copy_yawed (the sampler's) against yaw_frames on a clip's frames: to float32 rounding (its cos and sin
+    are libm's, torch's are its own), and only the asked-for rows are written."""
+    cartwheel = deepmimic_dataset.get("humanoid3d_cartwheel").frames
+    out = np.full((40, cartwheel.shape[1]), 7.0, dtype=np.float32)
+    for angle, first in ((-2.0, 0), (0.3, 17), (3.0, cartwheel.shape[0] - 30)):
+        pivot, target = cartwheel[first, :2].tolist(), (4.0, -1.5)
+        copy_yawed(cartwheel.numpy(), first, out[5:35], angle, pivot, target)
+        expected = yaw_frames(cartwheel[first : first + 30], torch.full((30,), angle),
+                              torch.tensor([pivot]).expand(30, 2), torch.tensor([target]).expand(30, 2))  # fmt: skip
+        assert np.abs(out[5:35] - expected.numpy()).max() < 2e-6  # positions up to ~5 m
+        assert (out[:5] == 7.0).all() and (out[35:] == 7.0).all()
+    assert np.allclose(out[5:35, :2], np.array(target) + (cartwheel[cartwheel.shape[0] - 30 :, :2]
+                       - cartwheel[cartwheel.shape[0] - 30, :2]).numpy() @ _turn(3.0).T, atol=1e-5)  # fmt: skip
+
+
+def _turn(angle: float) -> np.ndarray:
+    return np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+
+
+def test_the_compiled_copy_refuses_rows_outside_the_frames(deepmimic_dataset):
+    walk = deepmimic_dataset.get("humanoid3d_walk").frames.numpy()
+    out = np.empty((10, walk.shape[1]), dtype=np.float32)
+    with pytest.raises(ValueError, match=f"frames {walk.shape[0] - 5}..{walk.shape[0] + 4} outside the"):
+        copy_yawed(walk, walk.shape[0] - 5, out, 0.0, (0.0, 0.0), (0.0, 0.0))
+    with pytest.raises(ValueError, match="must be"):
+        copy_yawed(walk[:, :-1], 0, out, 0.0, (0.0, 0.0), (0.0, 0.0))
 
 
 def test_looping_continues_the_trajectory(deepmimic_dataset):
