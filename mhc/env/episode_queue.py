@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import torch
 
-from mhc.env.observations import look_block, observation_of
+from mhc.env.observation_kernel import look_blocks
+from mhc.env.observations import observation_of
 from mhc.episodes import DrawnEpisodes, EpisodeBatch, Pieces
 from mhc.sim.world import SimState, state_from_frames
 
@@ -83,7 +84,7 @@ def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source
         directive = torch.cat(heads) if len(heads) > 1 else heads[0]
     else:
         directive = episodes.directive
-    look = look_block(directive, frame_mask(episodes))
+    look = look_blocks(directive, frame_mask(episodes))
     yield
     # at t = 0 the lookahead is frames 1..H, the last frame repeated past a directive's end (as the env pads it)
     window = look.index_select(1, torch.arange(1, horizon + 1).clamp(max=look.shape[1] - 1))

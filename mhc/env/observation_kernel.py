@@ -9,6 +9,10 @@ cache, which would not see a changed layout).
 
 Why: inside the compiled post-physics kernel the observation was ~0.35-0.42 ms at N = 64 with warm caches
 (inductor ran it as ~100 loops over intermediate buffers); as one pass over each env's rows it is ~0.1 ms.
+
+`look_blocks` is observations.look_block in one numba pass a frame, with the same values (they are copies and
+mask bits: nothing is rounded): the look blocks of an episode's first frames and of each chunk written after them
+took ~0.5 ms for 32 x 32 frames as torch's ~20 operations over (K, W, ...) intermediates.
 """
 
 from __future__ import annotations
@@ -18,7 +22,20 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from mhc.env.observations import LOOK_BITS, LOOK_GIVEN_X, LOOK_GIVEN_Y, PAIR_RUNS, POSE_SIZE, lookahead_size
+from mhc.env.observations import (
+    LOOK_BITS,
+    LOOK_GIVEN_X,
+    LOOK_GIVEN_Y,
+    LOOK_INDEX,
+    LOOK_RUNS,
+    LOOK_WIDTH,
+    MASK_BLOCKS,
+    PAIR_RUNS,  # fmt: skip
+    PAIR_X,
+    PAIR_Y,
+    POSE_SIZE,
+    lookahead_size,
+)
 from mhc.jit import compiled
 from mhc.layout import LAYOUT
 
@@ -120,4 +137,72 @@ def observe(frames: torch.Tensor, look: torch.Tensor, t: torch.Tensor, horizon: 
     bad = _observe(frames.contiguous().numpy(), look.numpy(), t.numpy(), horizon, *_ARRAYS, out.numpy())
     if bad >= 0:
         raise ValueError(f"observe: env {bad} at t = {int(t[bad])} looks past its {look.shape[1]} directive frames")
+    return out
+
+
+def _look_tables() -> tuple[np.ndarray, ...]:
+    """look_blocks' tables: the runs of consecutive frame columns the look values copy (frame start, look start,
+    length); the frame column of each look value; each mask bit's first look value and its count of values; the
+    look values of each planar pair's x and y."""
+    runs, column = [], 0
+    for a, b in LOOK_RUNS:
+        runs.append((a, column, b - a))
+        column += b - a
+    bit_first, bit_width = [], []
+    for start, count, width in MASK_BLOCKS:
+        bit_first += [start + k * width for k in range(count)]
+        bit_width += [width] * count
+    as_int = lambda values: np.asarray(values, dtype=np.int64)
+    return (as_int(runs), as_int(LOOK_INDEX.tolist()), as_int(bit_first), as_int(bit_width), as_int(PAIR_X.tolist()),
+            as_int(PAIR_Y.tolist()))  # fmt: skip
+
+
+_LOOK_TABLES = _look_tables()
+
+
+@compiled
+def _look_blocks(frames, mask, runs, look_index, bit_first, bit_width, pair_x, pair_y, bits_at, given_x_at,
+                 given_y_at, out):  # fmt: skip
+    """out (K, W, LOOK_WIDTH) of frames (K, W, F) and masks (K, 1 or W, F), as observations.look_block. A mask's
+    own columns (bits and which pairs are given) and its hidden values are worked out once for all the frames that
+    share it; each frame's values are then copied as runs and the hidden ones zeroed."""
+    shared, size = mask.shape[1] == 1, look_index.shape[0]
+    given, hidden = np.empty(size, dtype=np.bool_), np.empty(size, dtype=np.int64)
+    hidden_count = 0
+    for k in range(frames.shape[0]):
+        for w in range(frames.shape[1]):
+            o, f = out[k, w], frames[k, w]
+            if w == 0 or not shared:
+                m, hidden_count = mask[k, w], 0
+                for c in range(size):
+                    given[c] = m[look_index[c]]
+                    if not given[c]:
+                        hidden[hidden_count] = c
+                        hidden_count += 1
+                for b in range(bit_first.shape[0]):
+                    bit = False
+                    for v in range(bit_first[b], bit_first[b] + bit_width[b]):
+                        bit = bit or given[v]
+                    o[bits_at + b] = bit
+                for q in range(pair_x.shape[0]):
+                    o[given_x_at + q], o[given_y_at + q] = given[pair_x[q]], given[pair_y[q]]
+            else:
+                o[bits_at:] = out[k, 0, bits_at:]
+            for r in range(runs.shape[0]):
+                a, b, n = runs[r, 0], runs[r, 1], runs[r, 2]
+                o[b : b + n] = f[a : a + n]
+            for h in range(hidden_count):
+                o[hidden[h]] = 0.0
+
+
+def look_blocks(frames: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """observations.look_block of directive frames (K, W, F) float32 and masks (K, 1, F) (one for all the frames) or
+    (K, W, F), bool: the look blocks (K, W, LOOK_WIDTH)."""
+    k, w, f = frames.shape if frames.ndim == 3 else (None,) * 3
+    if f != LAYOUT.size or mask.ndim != 3 or mask.shape[0] != k or mask.shape[1] not in (1, w) or mask.shape[2] != f:
+        raise ValueError(f"look_blocks: frames {tuple(frames.shape)} and mask {tuple(mask.shape)} must be (K, W, "
+                         f"{LAYOUT.size}) and (K, 1 or W, {LAYOUT.size})")  # fmt: skip
+    out = torch.empty(k, w, LOOK_WIDTH)
+    _look_blocks(frames.contiguous().numpy(), mask.contiguous().numpy(), *_LOOK_TABLES, LOOK_BITS.start,
+                 LOOK_GIVEN_X.start, LOOK_GIVEN_Y.start, out.numpy())  # fmt: skip
     return out

@@ -216,7 +216,7 @@ class HumanoidVecEnv:
             hi = min(length, lo + self.config.chunk_frames)
             frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
             mask = self.mask[rows, :1]  # a drawn episode's mask is one for all its frames
-            self._put_frames(rows, lo, frames, look_block(frames, mask), mask, length)
+            self._put_frames(rows, lo, frames, observation_kernel.look_blocks(frames, mask), mask, length)
 
     def _due_within(self, steps: int) -> torch.Tensor:
         """(N,) bool: envs whose directive has frames still to write that a step within `steps` would read."""

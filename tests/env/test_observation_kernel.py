@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from mhc.env.observation_kernel import observe
+from mhc.env.observation_kernel import look_blocks, observe
 from mhc.env.observations import LOOK_GIVEN_X, LOOK_GIVEN_Y, LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size
 from mhc.env.vec_env import observation
 from mhc.layout import LAYOUT
@@ -60,3 +60,25 @@ def test_a_mismatched_batch_is_refused():
     frames, look, t = _case(3, 20, 5, seed=0)
     with pytest.raises(ValueError, match="do not fit 3 envs"):
         observe(frames, look[:2], t, 5)
+
+
+@pytest.mark.parametrize("per_frame", [False, True])
+def test_the_compiled_look_blocks_equal_the_torch_ones(deepmimic_dataset, per_frame):
+    """look_blocks against observations.look_block, bit for bit (copies and bits, nothing rounded), on dataset
+    frames under random masks (one for all of an episode's frames, or one a frame), with NaN in hidden values."""
+    generator = torch.Generator().manual_seed(int(per_frame))
+    frames = deepmimic_dataset.get("humanoid3d_run").frames[:24].float().expand(5, 24, -1).clone()
+    frames[0, 3, LAYOUT.channel("global_pos").slice] = float("nan")
+    mask = torch.rand(5, 24 if per_frame else 1, LAYOUT.size, generator=generator) < torch.tensor(
+        [1.0, 0.2, 0.5, 0.9, 0.0])[:, None, None]  # fmt: skip
+    mask[0] = True
+    mask[0, :, LAYOUT.channel("global_pos").slice] = False  # the NaN hidden
+    expected, got = look_block(frames, mask), look_blocks(frames, mask)
+    assert torch.isfinite(expected).all() and torch.equal(got, expected)
+    assert (got[2] != 0).any() and (got[4] == 0).all()  # given values pass, none of a mask hiding all
+
+
+def test_look_blocks_refuse_a_mask_that_does_not_fit():
+    frames = torch.zeros(2, 6, LAYOUT.size)
+    with pytest.raises(ValueError, match=r"look_blocks: frames \(2, 6, \d+\) and mask \(2, 3, \d+\)"):
+        look_blocks(frames, torch.ones(2, 3, LAYOUT.size, dtype=torch.bool))
