@@ -13,7 +13,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from mhc.env import observation_kernel, step_kernel
@@ -77,6 +79,20 @@ TOP_UP_AHEAD = 32
 # the next step
 GAP_TOP_UP_AHEAD = 8
 GAP_TOP_UP_ENVS = 8
+
+class BufferViews(NamedTuple):
+    """numpy views of an env's buffers of the same names (HumanoidVecEnv)."""
+
+    directive: np.ndarray
+    look: np.ndarray
+    mask: np.ndarray
+    last_frame: np.ndarray
+    written: np.ndarray
+    t: np.ndarray
+    terminate_on_fall: np.ndarray
+    fallen_start: np.ndarray
+    started: np.ndarray
+
 
 STEP_FLOATS = ("tracking", "r_height", "r_orientation", "r_velocity", "r_joints", "energy", "torque_l1")
 STEP_FLAGS = ("fall", "timeout", "invalid", "fallen_start")
@@ -159,9 +175,10 @@ class HumanoidVecEnv:
         self._all_started = False
         self.blowups = 0
         self.observation_size = self.observation_size_for(config)
-        # numpy views of the buffers the compiled post-physics kernel reads (they are only ever written in place):
-        # converted every step they were ~15 us of its ~70 at N = 16
-        self._kernel_buffers = tuple(x.numpy() for x in (self.directive, self.mask, self.t, self.terminate_on_fall))
+        # numpy views of the buffers that are only ever written in place, made once: the compiled post-physics kernel
+        # reads them (converted every step they were ~15 us of its ~70 at N = 16), and episode starts and top-ups
+        # write rows through them (a numpy row write costs ~1 us, a torch index_put ~5-8)
+        self._views = BufferViews(*(getattr(self, name).numpy() for name in BufferViews._fields))
 
     @staticmethod
     def observation_size_for(config: EnvConfig) -> int:
@@ -193,15 +210,14 @@ class HumanoidVecEnv:
         episodes, length = chunk.episodes, chunk.length
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
-        for k, i in enumerate(env_ids.tolist()):
+        rows, views = env_ids.numpy(), self._views
+        for k, i in enumerate(rows.tolist()):
             self.recipes[i] = episodes.recipes[k] if chunk.drawn else None
-        self._put_frames(env_ids, 0, chunk.directive, chunk.look, frame_mask(episodes), length)
-        self.last_frame[env_ids] = length - 1
-        self.t[env_ids] = 0
-        self.prev_action[env_ids] = 0.0
-        self.fallen_start[env_ids] = episodes.fallen
-        self.started[env_ids] = True
-        self.pool.reset(env_ids.numpy(), chunk.init_state)
+        self._put_frames(rows, 0, chunk.directive, chunk.look, frame_mask(episodes), length)
+        views.last_frame[rows], views.t[rows] = length - 1, 0
+        views.fallen_start[rows], views.started[rows] = episodes.fallen.numpy(), True
+        self.prev_action[env_ids] = 0.0  # prev_action and frames are replaced each step: no lasting views
+        self.pool.reset(rows, chunk.init_state)
         self.frames[env_ids] = episodes.init.float()
 
     def _write_ahead(self, env_ids: torch.Tensor) -> None:
@@ -243,15 +259,17 @@ class HumanoidVecEnv:
         them) into the buffers; a directive that ends with them (of `length` frames) is padded with its last frame
         and has nothing left to write. Masks are written with their frames, not whole: at N = 64 under random
         actions a drawn episode reads ~28 of its 310 frames."""
-        hi = lo + frames.shape[1]
-        self.directive[rows, lo:hi], self.look[rows, lo:hi], self.mask[rows, lo:hi] = frames, look, mask
+        hi, views = lo + frames.shape[1], self._views
+        rows = rows.numpy() if isinstance(rows, torch.Tensor) else np.asarray(rows)
+        views.directive[rows, lo:hi], views.look[rows, lo:hi] = frames.numpy(), look.numpy()
+        views.mask[rows, lo:hi] = mask.numpy()
         if hi == length:
-            self.directive[rows, hi:], self.look[rows, hi:] = frames[:, -1:], look[:, -1:]
-            self.mask[rows, hi:] = mask[:, -1:]
-            for i in torch.as_tensor(rows).tolist():
+            views.directive[rows, hi:], views.look[rows, hi:] = frames[:, -1:].numpy(), look[:, -1:].numpy()
+            views.mask[rows, hi:] = mask[:, -1:].numpy()
+            for i in rows.tolist():
                 self.recipes[i] = None
             hi = self.directive.shape[1]
-        self.written[rows] = hi
+        views.written[rows] = hi
 
     # -- stepping -------------------------------------------------------------------------------------------
 
@@ -307,9 +325,9 @@ class HumanoidVecEnv:
             torque = pool.torque_l1
         else:
             torque = self.torque(target_quat, *(torch.from_numpy(x).float() for x in state[4:]))
-        directive, mask, t, terminate_on_fall = self._kernel_buffers
-        out = step_kernel.after_physics(state, pool.contacts, directive, mask, t, action, self.prev_action,
-                                        terminate_on_fall, torque)  # fmt: skip
+        views = self._views
+        out = step_kernel.after_physics(state, pool.contacts, views.directive, views.mask, views.t, action,
+                                        self.prev_action, views.terminate_on_fall, torque)  # fmt: skip
         out["obs"] = observation_kernel.observe(out["frames"], self.look, self.t, self.config.horizon)
         return out
 
