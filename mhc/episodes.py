@@ -126,7 +126,7 @@ class EpisodeSampler:
         self.weights = np.asarray(mplus.index.weight, dtype=np.float64) / np.sum(mplus.index.weight)
         self._cdf = np.cumsum(self.weights)
         self._cdf /= self._cdf[-1]
-        self._xy_cache: dict[int, tuple] = {}
+        self._xy_cache: dict[int, np.ndarray] = {}
 
     def reseed(self, seed: int) -> None:
         """Restart the sampler's random streams from a seed."""
@@ -159,7 +159,7 @@ class EpisodeSampler:
         (see mhc.env.episode_queue)."""
         recipes = []
         for start in range(0, n, RECIPES_PER_PIECE):
-            recipes += [self._recipe() for _ in range(min(RECIPES_PER_PIECE, n - start))]
+            recipes += self._recipes(min(RECIPES_PER_PIECE, n - start))
             yield
         # a directive starts at its first piece's pivot (turned about itself and placed there)
         start_xy = torch.tensor([r[0][4:6] for r in recipes], dtype=torch.float64).float().reshape(n, 2)
@@ -187,23 +187,31 @@ class EpisodeSampler:
         searched in the same normalised CDF; tested), without re-checking p at ~9 µs a call, 9 calls an episode."""
         return self._cdf.searchsorted(self.rng.random(n), side="right")
 
-    def _recipe(self) -> list[tuple]:
-        """One episode's pieces, in order: (M+ entry, first frame, frames, yaw, pivot x, pivot y, goal x, goal y);
+    def _recipes(self, n: int) -> list[list[tuple]]:
+        """n episodes' pieces, in order: (M+ entry, first frame, frames, yaw, pivot x, pivot y, goal x, goal y);
         each piece turns by its yaw about its first frame's root (the pivot) and starts at the goal, where the
-        previous piece ended."""
-        pieces, filled, end_xy = [], 0, None
-        entries = self._entries(8)  # rarely more than 3 are needed
-        lengths = self.rng.integers(self.piece_frames[0], self.piece_frames[1] + 1, size=8)
-        turns = self.rng.uniform(0.0, 2.0 * math.pi, size=8)
-        k = 0
+        previous piece ended. Each episode has its 8 entries, lengths, yaws and first-frame uniforms drawn for the
+        n at once (rarely more than 3 pieces are needed; a ninth reuses the first's draws but its first frame):
+        one at a time, the draws were ~half of a recipe's ~30 us here."""
+        entries = self._entries(8 * n).reshape(n, 8).tolist()
+        lengths = self.rng.integers(self.piece_frames[0], self.piece_frames[1] + 1, size=(n, 8)).tolist()
+        turns = self.rng.uniform(0.0, 2.0 * math.pi, size=(n, 8)).tolist()
+        firsts = self.rng.random((n, 8)).tolist()
+        return [self._recipe(*draws) for draws in zip(entries, lengths, turns, firsts, strict=True)]
+
+    def _recipe(self, entries: list[int], lengths: list[int], turns: list[float], firsts: list[float]) -> list[tuple]:
+        """One episode's pieces from its draws (see _recipes)."""
+        pieces, filled, end_xy, k = [], 0, None, 0
         while filled < self.length:
-            entry = int(entries[k % 8])
+            entry = entries[k % 8]
             motion = self.mplus.get(entry)
-            count = min(int(lengths[k % 8]), self.length - filled, motion.num_frames)
-            start = int(self.rng.integers(0, motion.num_frames - count + 1))
-            (x0, y0), (x1, y1) = self._root_xy(motion)[[start, start + count - 1]].tolist()  # Python floats: a
-            # few scalar operations run ~3x faster on them than on numpy's
-            a = float(turns[k % 8])
+            count = min(lengths[k % 8], self.length - filled, motion.num_frames)
+            u = firsts[k] if k < 8 else self.rng.random()
+            start = min(int(u * (motion.num_frames - count + 1)), motion.num_frames - count)
+            xy = self._root_xy(entry, motion)
+            (x0, y0), (x1, y1) = xy[start].tolist(), xy[start + count - 1].tolist()  # Python floats: a few scalar
+            # operations run ~3x faster on them than on numpy's
+            a = turns[k % 8]
             gx, gy = (x0, y0) if end_xy is None else end_xy
             pieces.append((entry, start, count, a, x0, y0, gx, gy))
             c, s = math.cos(a), math.sin(a)
@@ -212,12 +220,13 @@ class EpisodeSampler:
             k += 1
         return pieces
 
-    def _root_xy(self, motion) -> np.ndarray:
-        """Root xy (T, 2) of an M+ motion as numpy, cached by identity (pieces need only their two ends)."""
-        key = id(motion)
-        if key not in self._xy_cache or self._xy_cache[key][0] is not motion:
-            self._xy_cache[key] = (motion, motion.frames[:, _ROOT_XY].numpy().astype(np.float64))
-        return self._xy_cache[key][1]
+    def _root_xy(self, entry: int, motion) -> np.ndarray:
+        """Root xy (T, 2) float64 of M+ entry `entry` (its motion), cached by entry (pieces need only their two
+        ends), without keeping the motion, which M+'s own cache may drop."""
+        xy = self._xy_cache.get(entry)
+        if xy is None:
+            xy = self._xy_cache[entry] = motion.frames[:, _ROOT_XY].numpy().astype(np.float64)
+        return xy
 
     def _initial_states(self, n: int, start_xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(n, F) initial states at the directive starts, and which are fallen poses."""

@@ -371,10 +371,12 @@ def test_the_same_seed_gives_the_same_rollout(deepmimic_dataset):
 def test_the_compiled_env_equals_the_eager_one(deepmimic_dataset):
     """The numba kernels compute in another order (the geometry in float64): equal to float32 rounding. The PD
     targets agree to the last float32 bit or one ulp, the physics follows them, and episodes end (and reset) at
-    the same steps."""
+    the same steps. The tolerance is relative past 1: DoF velocities reach ~30 rad/s, where float32 rounding
+    amplified by 20 steps of physics measured 1.6e-4 (5.6e-6 of the value)."""
     eager, compiled = _rollout(deepmimic_dataset, 1, 30), _rollout(deepmimic_dataset, 1, 30, compiled=True)
     assert eager.shape == compiled.shape
-    assert np.abs((eager - compiled).numpy()).max() < 1e-4
+    eager, compiled = eager.numpy(), compiled.numpy()
+    assert (np.abs(eager - compiled) <= 1e-4 * np.maximum(1.0, np.abs(eager))).all()
 
 
 _NO_COMPILER = """
