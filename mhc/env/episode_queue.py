@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mhc.env.observation_kernel import look_blocks
+from mhc.env.observation_kernel import look_blocks, observe
 from mhc.env.observations import observation_of
 from mhc.episodes import DrawnEpisodes, EpisodeBatch, Pieces
 from mhc.sim.world import SimState, state_from_frames
@@ -62,16 +62,18 @@ class ReadyEpisodes:
                              self.obs[sel])  # fmt: skip
 
 
-def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: int) -> ReadyEpisodes:
+def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: int,
+          compiled: bool = False) -> ReadyEpisodes:  # fmt: skip
     """Episodes made ready for an env of lookahead `horizon`; drawn ones (from `source`) with their first `head`
-    (> horizon) frames written. A block's heads and first observations are made in one call: at ~3 episodes a call
-    (the resets of one step) a third of the frames' and look blocks' cost, and most of the observations', was the
-    call's own."""
-    return Pieces(ready_in_pieces(episodes, horizon, source, head)).finish()
+    (> horizon) frames written; the first observations by the compiled env's kernel when `compiled` (as its steps'
+    are: ~0.05 ms for a block of 32 against torch's ~1.2). A block's heads and first observations are made in one
+    call: at ~3 episodes a call (the resets of one step) a third of the frames' and look blocks' cost, and most of
+    the observations', was the call's own."""
+    return Pieces(ready_in_pieces(episodes, horizon, source, head, compiled)).finish()
 
 
-def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source,
-                    head: int) -> Generator[None, None, ReadyEpisodes]:  # fmt: skip
+def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: int,
+                    compiled: bool = False) -> Generator[None, None, ReadyEpisodes]:  # fmt: skip
     """ready(...) as a generator that yields between pieces of its work (the heads HEAD_ROWS_PER_PIECE episodes at
     a time, the look blocks, the first observations and initial states: ~0.4-1 ms each for a block of 32 here)
     and returns what ready returns. Each episode's rows are computed as in one call: the results are the same."""
@@ -86,9 +88,12 @@ def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source
         directive = episodes.directive
     look = look_blocks(directive, frame_mask(episodes))
     yield
-    # at t = 0 the lookahead is frames 1..H, the last frame repeated past a directive's end (as the env pads it)
-    window = look.index_select(1, torch.arange(1, horizon + 1).clamp(max=look.shape[1] - 1))
-    obs = observation_of(episodes.init, window)
+    if compiled and look.shape[1] > horizon:
+        obs = observe(episodes.init.float().contiguous(), look, torch.zeros(len(look), dtype=torch.long), horizon)
+    else:  # at t = 0 the lookahead is frames 1..H, the last frame repeated past a directive's end (as the env pads
+        # it)
+        window = look.index_select(1, torch.arange(1, horizon + 1).clamp(max=look.shape[1] - 1))
+        obs = observation_of(episodes.init, window)
     yield
     return ReadyEpisodes(episodes, directive, look, state_from_frames(episodes.init), obs)
 
@@ -106,13 +111,14 @@ def draws_lazily(source) -> bool:
 
 class EpisodeQueue:
     """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time and made ready for an env of
-    lookahead `horizon`, drawn ones with their first `head` frames written; `take(n)` hands out the next n."""
+    lookahead `horizon` (a compiled one's when `compiled`: see ready), drawn ones with their first `head` frames
+    written; `take(n)` hands out the next n."""
 
-    def __init__(self, source, block: int, head: int = 32, horizon: int = 10):
+    def __init__(self, source, block: int, head: int = 32, horizon: int = 10, compiled: bool = False):
         if block < 1 or head <= horizon:
             raise ValueError(f"episode block must be at least 1 and head more than horizon {horizon}, got {block} "
                              f"and {head}")  # fmt: skip
-        self.source, self.block, self.head, self.horizon = source, block, head, horizon
+        self.source, self.block, self.head, self.horizon, self.compiled = source, block, head, horizon, compiled
         self.block_episodes, self.used = None, 0
         self._state_before = None
         self._next = None  # Pieces of the next block (source state before it, block), drawn ahead by prefetch
@@ -126,7 +132,7 @@ class EpisodeQueue:
         else:
             drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
             yield
-        episodes = yield from ready_in_pieces(drawn, self.horizon, self.source, self.head)
+        episodes = yield from ready_in_pieces(drawn, self.horizon, self.source, self.head, self.compiled)
         return state, episodes
 
     def _draw(self) -> None:

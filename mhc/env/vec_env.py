@@ -152,7 +152,8 @@ class HumanoidVecEnv:
         if num_envs < 1:
             raise ValueError(f"an env needs at least 1 humanoid, got num_envs {num_envs}")
         self.num_envs, self.source, self.config = num_envs, source, config
-        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.head_frames, config.horizon)
+        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.head_frames, config.horizon,
+                                  config.compiled)  # fmt: skip
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
@@ -204,7 +205,8 @@ class HumanoidVecEnv:
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
-        self._start_ready(env_ids, ready(episodes, self.config.horizon, self.source, self.config.head_frames))
+        config = self.config
+        self._start_ready(env_ids, ready(episodes, config.horizon, self.source, config.head_frames, config.compiled))
 
     def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
         episodes, length = chunk.episodes, chunk.length

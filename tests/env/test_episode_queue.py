@@ -172,3 +172,17 @@ def test_a_block_whose_preparation_failed_is_prepared_afresh(deepmimic_dataset):
         queue.prefetch()
     (chunk,) = queue.take(2)
     assert len(chunk) == 2 and chunk.directive.shape[:2] == (2, 16)
+
+
+def test_a_compiled_envs_queue_makes_the_first_observations_with_its_kernel(deepmimic_dataset):
+    """The same episodes, heads and look blocks; the first observations within float32 rounding of torch's, and for
+    a directive shorter than the horizon (its last frame repeated) torch's own."""
+    plain, compiled = EpisodeQueue(_sampler(deepmimic_dataset), 8, head=16), EpisodeQueue(
+        _sampler(deepmimic_dataset), 8, head=16, compiled=True)  # fmt: skip
+    a, b = plain.take(8)[0], compiled.take(8)[0]
+    assert torch.equal(a.directive, b.directive) and torch.equal(a.look, b.look)
+    assert (a.obs - b.obs).abs().max() < 2e-5 and a.obs.abs().max() > 0.5
+    short = _sampler(deepmimic_dataset).sample(2).select(slice(0, 2))
+    short.directive = short.directive[:, :6].clone()
+    plain, compiled = (EpisodeQueue(FixedEpisodes(short), 2, compiled=flag) for flag in (False, True))
+    assert torch.equal(plain.take(2)[0].obs, compiled.take(2)[0].obs)
