@@ -222,23 +222,25 @@ class HumanoidVecEnv:
         self.pool.reset(rows, chunk.init_state)
         self.frames[env_ids] = episodes.init.float()
 
-    def _write_ahead(self, env_ids: torch.Tensor) -> None:
+    def _write_ahead(self, env_ids: np.ndarray) -> None:
         """Write the next chunk_frames frames of drawn directives (directive and look blocks; the queue wrote
         their first), and the padding after a directive's last frame; envs at the same point share one call to
         the source."""
         groups: dict[int, list[int]] = {}
+        written, last_frame = self._views.written, self._views.last_frame
         for i in env_ids.tolist():
-            groups.setdefault(int(self.written[i]), []).append(i)
+            groups.setdefault(int(written[i]), []).append(i)
         for lo, rows in groups.items():
-            length = int(self.last_frame[rows[0]]) + 1  # drawn episodes of one source share their length
+            length = int(last_frame[rows[0]]) + 1  # drawn episodes of one source share their length
             hi = min(length, lo + self.config.chunk_frames)
             frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
             mask = self.mask[rows, :1]  # a drawn episode's mask is one for all its frames
             self._put_frames(rows, lo, frames, observation_kernel.look_blocks(frames, mask), mask, length)
 
-    def _due_within(self, steps: int) -> torch.Tensor:
+    def _due_within(self, steps: int) -> np.ndarray:
         """(N,) bool: envs whose directive has frames still to write that a step within `steps` would read."""
-        return (self.t + self.config.horizon + steps >= self.written) & (self.written < self.directive.shape[1])
+        views = self._views
+        return (views.t + (self.config.horizon + steps) >= views.written) & (views.written < views.directive.shape[1])
 
     def prepare_ahead(self, more: Callable[[], bool] | None = None) -> None:
         """Work later steps would do, done now in pieces, with the same results: the next chunk of the directives
@@ -247,12 +249,12 @@ class HumanoidVecEnv:
         all of it when more is None). A sharded env's workers run it between steps, while the caller copies their
         outputs and computes the next actions, instead of inside a step that the other workers then wait for,
         and stop when the next step comes."""
-        due = torch.nonzero(self._due_within(GAP_TOP_UP_AHEAD)).squeeze(1)
-        due = due[torch.argsort((self.written - self.t)[due], stable=True)]
-        for piece in due.split(GAP_TOP_UP_ENVS):
+        due, views = np.flatnonzero(self._due_within(GAP_TOP_UP_AHEAD)), self._views
+        due = due[np.argsort((views.written - views.t)[due], kind="stable")]
+        for start in range(0, len(due), GAP_TOP_UP_ENVS):
             if more is not None and not more():
                 return
-            self._write_ahead(piece)
+            self._write_ahead(due[start : start + GAP_TOP_UP_ENVS])
         self.queue.prefetch(more)
 
     def _put_frames(self, rows, lo: int, frames: torch.Tensor, look: torch.Tensor, mask: torch.Tensor,
@@ -292,26 +294,27 @@ class HumanoidVecEnv:
             target_quat, targets = self.actions.to_pd_targets(action)
             targets = targets.double().numpy()
         self.pool.step(targets)
-        self.t += 1
+        views = self._views
+        views.t[:] += 1  # the step's bookkeeping in numpy: after the physics torch's small operations ran ~3x slower
         if self._due_within(0).any():  # frames t..t+H are read: write those behind, and with them those that
             # would be within TOP_UP_AHEAD steps
-            self._write_ahead(torch.nonzero(self._due_within(TOP_UP_AHEAD)).squeeze(1))
+            self._write_ahead(np.flatnonzero(self._due_within(TOP_UP_AHEAD)))
         out = self._after_physics(action, target_quat)
         self.frames, self.prev_action = out.pop("frames"), action
-        fall, invalid = out["fall"], out["invalid"]
-        timeout = self.t >= self.last_frame
+        fall, invalid = out["fall"].numpy(), out["invalid"].numpy()
+        timeout = views.t >= views.last_frame
         done = fall | timeout | invalid
         final_obs, reward = out.pop("obs"), out.pop("reward")
-        info = {**out, "timeout": timeout & ~fall & ~invalid, "final_obs": final_obs,
+        info = {**out, "timeout": torch.from_numpy(timeout & ~fall & ~invalid), "final_obs": final_obs,
                 "fallen_start": self.fallen_start.clone(), "frames": self.frames.clone()}  # fmt: skip
         obs = final_obs
         if done.any():
-            ids = torch.nonzero(done).squeeze(1)
+            ids = torch.from_numpy(np.flatnonzero(done))
             self.blowups += int(invalid.sum())
             obs = final_obs.clone()
             obs[ids] = self._start_next(ids)
         info["blowups"] = self.blowups
-        return obs, reward, done, info
+        return obs, reward, torch.from_numpy(done), info
 
     def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> dict[str, torch.Tensor]:
         """after_physics of the pool's new state: in numba when the config asks for compiled kernels (reading the
