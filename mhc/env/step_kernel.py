@@ -246,11 +246,15 @@ def _fall(sim, raw, given, contacts, i, ch, feet, limits):
 def _after_physics(root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, contacts, directive, mask, t, action,
                    prev_action, terminate_on_fall, torque, parents, offsets, kind, first, ch, feet, limits, frames,
                    floats, flags):  # fmt: skip
-    """Every env's frame into frames (N, F), its FLOATS into floats (N, 8), fall and blow-up into flags (N, 2)."""
+    """Every env's frame into frames (N, F), its FLOATS into floats (8, N), fall and blow-up into flags (2, N) (rows:
+    one view a term); returns the first env whose time is outside its directive (nothing written for it or after
+    it: numba does not check bounds), -1 when none is."""
     n, bodies = root_pos.shape[0], parents.shape[0]
     pos, rot, terms = np.empty((bodies, 3)), np.empty((bodies, 4)), np.empty(4)
     sim, tgt = np.empty(frames.shape[1]), np.empty(frames.shape[1])  # float64 copies the rewards read
     for i in range(n):
+        if t[i] < 0 or t[i] >= directive.shape[1]:
+            return i
         out, raw, given = frames[i], directive[i, t[i]], mask[i, t[i]]
         _frame_into(i, root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, parents, offsets, kind, first, ch,
                     pos, rot, out)  # fmt: skip
@@ -269,9 +273,10 @@ def _after_physics(root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, c
         tracking = (terms[0] + terms[1] + terms[2] + terms[3]) / 4.0
         values = (0.5 * tracking - energy, tracking, terms[0], terms[1], terms[2], terms[3], energy, applied)
         for k in range(8):
-            floats[i, k] = values[k]
-        flags[i, 0] = _fall(sim, raw, given, contacts, i, ch, feet, limits) and terminate_on_fall[i]
-        flags[i, 1] = invalid
+            floats[k, i] = values[k]
+        flags[0, i] = _fall(sim, raw, given, contacts, i, ch, feet, limits) and terminate_on_fall[i]
+        flags[1, i] = invalid
+    return -1
 
 
 def after_physics(state: tuple, contacts, directive: torch.Tensor, mask: torch.Tensor, t: torch.Tensor,
@@ -281,16 +286,14 @@ def after_physics(state: tuple, contacts, directive: torch.Tensor, mask: torch.T
     env passes them: no conversion) or state_tensors of it (float32); contacts (N, J) bool and torque_l1 (N,)
     (the applied |tau|_1 or its estimate), arrays or tensors."""
     n = t.shape[0]
-    frames, floats = torch.empty(n, LAYOUT.size), torch.empty(n, len(FLOATS))
-    flags = torch.empty(n, 2, dtype=torch.bool)
-    as_array = lambda x: x.contiguous().numpy() if isinstance(x, torch.Tensor) else x
-    arrays = [as_array(x) for x in (*state, contacts, directive, mask, t, action, prev_action, terminate_on_fall,
-                                    torque_l1)]  # fmt: skip
-    times = arrays[9]
-    if any(x.shape[0] != n for x in arrays) or times.min() < 0 or times.max() >= arrays[7].shape[1]:  # numba does
-        # not check bounds
-        raise ValueError(f"step kernel: inputs of {n} envs at times {times.min()}..{times.max()} do not fit "
-                         f"{tuple(arrays[7].shape)} directives, or their env counts differ")  # fmt: skip
-    _after_physics(*arrays, *TABLES, frames.numpy(), floats.numpy(), flags.numpy())
-    out = {name: floats[:, k] for k, name in enumerate(FLOATS)}
-    return {"frames": frames, **out, "fall": flags[:, 0], "invalid": flags[:, 1]}
+    frames, floats = torch.empty(n, LAYOUT.size), torch.empty(len(FLOATS), n)
+    flags = torch.empty(2, n, dtype=torch.bool)
+    arrays = [x.contiguous().numpy() if isinstance(x, torch.Tensor) else x for x in (
+        *state, contacts, directive, mask, t, action, prev_action, terminate_on_fall, torque_l1)]  # fmt: skip
+    if any(x.shape[0] != n for x in arrays):
+        raise ValueError(f"step kernel: inputs of {[x.shape[0] for x in arrays]} envs do not fit {n} envs' times")
+    bad = _after_physics(*arrays, *TABLES, frames.numpy(), floats.numpy(), flags.numpy())
+    if bad >= 0:
+        raise ValueError(f"step kernel: env {bad} at time {int(arrays[9][bad])} does not fit its "
+                         f"{arrays[7].shape[1]} directive frames")  # fmt: skip
+    return {"frames": frames, **dict(zip(FLOATS, floats.unbind(0), strict=True)), "fall": flags[0], "invalid": flags[1]}

@@ -109,6 +109,10 @@ def test_a_blown_up_env_takes_the_directive_frame_and_no_torque(recorded):
 
 def test_a_time_past_the_directive_is_refused(recorded):
     inputs = {**recorded[0], "t": recorded[0]["t"].clone()}
-    inputs["t"][3] = inputs["directive"].shape[1]
-    with pytest.raises(ValueError, match="do not fit"):
+    length = inputs["directive"].shape[1]
+    inputs["t"][3] = length
+    with pytest.raises(ValueError, match=f"env 3 at time {length} does not fit its {length} directive frames"):
+        _kernel(inputs)
+    inputs["t"][3], inputs["t"][1] = 0, -1
+    with pytest.raises(ValueError, match="env 1 at time -1 does not fit"):
         _kernel(inputs)
