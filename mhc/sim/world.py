@@ -508,12 +508,62 @@ def _reset_rows(rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat
 
 
 def state_from_frames(frames) -> SimState:
-    """The simulator state (N, ...) held by frames (N, F) in the layout (root, DoF and their velocities)."""
+    """The simulator state (N, ...) held by frames (N, F) in the layout (root, DoF and their velocities), in one
+    compiled pass (torch's ~20 operations took ~0.7 ms for the 32 initial states of an env's episode block); equal
+    to state_from_frames_torch's to float64 rounding."""
+    frames = np.ascontiguousarray(torch.as_tensor(frames).detach().cpu().numpy())
+    if frames.ndim != 2 or frames.shape[1] != LAYOUT.size:
+        raise ValueError(f"state_from_frames: frames {frames.shape} must be (N, {LAYOUT.size})")
+    state = empty_state(frames.shape[0])
+    _state_from_frames(frames, *_frame_columns(), *state.arrays())
+    return state
+
+
+def state_from_frames_torch(frames) -> SimState:
+    """state_from_frames in torch (the reference of the compiled one)."""
     view = lambda name: LAYOUT.view(frames, name).double().numpy()
     joint_quat = dof_to_joint_quat(LAYOUT.view(frames, "dof_pos").double()).numpy()
     return SimState(
         view("root_pos"), view("root_quat"), view("root_lin_vel"), view("root_ang_vel"), joint_quat, view("dof_vel")
     )
+
+
+@cache
+def _frame_columns() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The layout's first column of root_pos, root_quat, root_lin_vel, root_ang_vel, dof_pos and dof_vel; each
+    body's joint kind (BALL, HINGE or FIXED) and the DoF column where its angles start."""
+    channels = ("root_pos", "root_quat", "root_lin_vel", "root_ang_vel", "dof_pos", "dof_vel")
+    starts = np.array([LAYOUT.channel(name).start for name in channels], dtype=np.int64)
+    kinds, first = np.zeros(spec.NUM_BODIES, dtype=np.int64), np.zeros(spec.NUM_BODIES, dtype=np.int64)
+    for body, kind, start in dof_slots():
+        kinds[body], first[body] = BALL if kind == "ball" else HINGE, start
+    return starts, kinds, first
+
+
+@compiled
+def _state_from_frames(frames, starts, kinds, first, root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel):
+    """state_from_frames' values of frames (N, F) into the state's arrays: a ball joint's rotation vector and a
+    hinge's angle about +y as quaternions (exp_map_to_quat, quat_from_axis_angle), the other bodies the identity."""
+    for i in range(frames.shape[0]):
+        f = frames[i]
+        for k in range(3):
+            root_pos[i, k], lin_vel[i, k], ang_vel[i, k] = f[starts[0] + k], f[starts[2] + k], f[starts[3] + k]
+        for k in range(4):
+            root_quat[i, k] = f[starts[1] + k]
+        for d in range(dof_vel.shape[1]):
+            dof_vel[i, d] = f[starts[5] + d]
+        for b in range(kinds.shape[0]):
+            c = starts[4] + first[b]
+            q = joint_quat[i, b]
+            q[0], q[1], q[2], q[3] = 0.0, 0.0, 0.0, 1.0
+            if kinds[b] == BALL:
+                x, y, z = np.float64(f[c]), np.float64(f[c + 1]), np.float64(f[c + 2])
+                angle = np.sqrt(x * x + y * y + z * z)
+                scale = 0.5 - angle * angle / 48.0 if angle < 1e-4 else np.sin(angle / 2.0) / angle
+                q[0], q[1], q[2], q[3] = x * scale, y * scale, z * scale, np.cos(angle / 2.0)
+            elif kinds[b] == HINGE:
+                half = np.float64(f[c]) / 2.0
+                q[1], q[3] = np.sin(half), np.cos(half)
 
 
 def state_tensors(state: SimState) -> tuple[torch.Tensor, ...]:

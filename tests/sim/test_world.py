@@ -9,7 +9,7 @@ import torch
 from mhc.augment import loop_to_length
 from mhc.kinematics import dof_to_joint_quat
 from mhc.layout import LAYOUT
-from mhc.sim.world import BulletWorld, PhysicsConfig, frames_from_state, state_from_frames
+from mhc.sim.world import BulletWorld, PhysicsConfig, frames_from_state, state_from_frames, state_from_frames_torch
 
 
 def test_reset_then_read_back_round_trips_every_channel(deepmimic_dataset):
@@ -176,3 +176,16 @@ def test_ground_contacts_match_pybullets_contacts_of_each_humanoid():
         world.close()
     assert np.array_equal(got, expected)
     assert expected[:, [b for b in range(15) if b not in (11, 14)]].any()  # bodies other than the feet touch
+
+
+def test_the_compiled_state_of_frames_equals_torchs(deepmimic_dataset):
+    """state_from_frames (numba, the queue's) against state_from_frames_torch on every clip's frames and a zero
+    frame (rotation vectors of zero length): copies equal, quaternions to float64 rounding, unit length."""
+    frames = torch.cat([motion.frames[::9] for motion in deepmimic_dataset.motions] + [torch.zeros(1, LAYOUT.size)])
+    got, expected = state_from_frames(frames), state_from_frames_torch(frames)
+    for name in ("root_pos", "root_quat", "root_lin_vel", "root_ang_vel", "dof_vel"):
+        assert np.array_equal(getattr(got, name), getattr(expected, name)), name
+    assert np.abs(got.joint_quat - expected.joint_quat).max() < 1e-15
+    assert np.allclose(np.linalg.norm(got.joint_quat, axis=-1), 1.0, atol=1e-6)
+    with pytest.raises(ValueError, match=r"frames \(3, 5\) must be"):
+        state_from_frames(torch.zeros(3, 5))
