@@ -40,7 +40,10 @@ def _serve(env: HumanoidVecEnv, arrays: dict, rows: slice, command: str, argumen
         _write(arrays, rows, {"obs": env.reset()})
     elif command == "step":
         obs, reward, done, info = env.step(torch.from_numpy(arrays["action"][rows]))
+        final_obs = info.pop("final_obs")  # obs itself but where an episode ended: only those rows are written
         _write(arrays, rows, {"obs": obs, "reward": reward, "done": done, **{k: info[k] for k in arrays if k in info}})
+        ended = np.flatnonzero(done.numpy())
+        arrays["final_obs"][rows][ended] = final_obs.numpy()[ended]
     elif command == "state_dict":
         return env.state_dict(argument)
     elif command == "load_state_dict":
@@ -148,10 +151,22 @@ class ShardedVecEnv:
         self.shared.arrays["action"][:] = checked_actions(action, self.num_envs).numpy()  # checked here: a worker's
         # error would name only its own rows
         self._blowups = self._run("step")
-        info = {name: self._read(name) for name in step_outputs(self.observation_size)}
+        info = {name: self._read(name) for name in step_outputs(self.observation_size) if name != "final_obs"}
         obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")
+        info["final_obs"] = self._final_obs(obs, done)
         info["blowups"] = self.blowups
         return obs, reward, done, info
+
+    def _final_obs(self, obs: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """The observations before the auto-resets: obs itself where no episode ended (as HumanoidVecEnv gives
+        them), the workers' rows of those that did (reading the whole block from the shared memory, ~350 KB at
+        2 x 16 envs, was about a fifth of the caller's turnaround between two steps)."""
+        ended = np.flatnonzero(done.numpy())
+        if not len(ended):
+            return obs
+        final_obs = obs.clone()
+        final_obs[ended] = torch.from_numpy(self.shared.arrays["final_obs"][ended])
+        return final_obs
 
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 
