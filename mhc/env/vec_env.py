@@ -67,18 +67,21 @@ class EnvConfig:
                              f"more than the horizon ({self.horizon})")  # fmt: skip
 
 
-# Top-ups (the next chunk of a drawn directive) also take the envs that would need theirs within this many steps:
-# a call's cost is mostly its own (~0.6 ms for 1-2 envs). At N = 64 under random actions: 0.55 calls a step for
-# 0.78 envs with none ahead, 0.09 for 2.0 with 32 (envs that fall before they need it waste theirs); in interleaved
-# runs 16 ahead ran 1.6-2.0 % faster than none, 32 1.7 % faster than 16, 48 1.0 % faster than 32 (noise)
-TOP_UP_AHEAD = 32
+# Top-ups (the next chunk of a drawn directive) also take the envs that would need theirs within this many steps,
+# so that one call serves several. 32 was chosen when a call's cost was mostly its own (~0.6 ms for 1-2 envs);
+# with the compiled frames and look blocks (stop 23) a call costs mostly its envs, and 32 took nearly every env
+# still on its first frames, most of which fall before they read past them. Under random actions, top-ups took
+# 0.059 ms a step at N = 16 with 8 ahead against 0.099 with 32 and 0.070 with none; at N = 64 0.25 with 8 against
+# 0.39 with 32 and 0.33 with 16
+TOP_UP_AHEAD = 8
 
 # Between a sharded env's steps (prepare_ahead) the workers top up only the envs that a step within this many steps
-# would need, a few at a time: all those within TOP_UP_AHEAD (the in-step batch) were ~23 envs, ~5 ms, a call at
-# N = 64 under random actions, most of them for episodes that fall before reading it, and a call that long delayed
-# the next step
+# would need, a few at a time: all those within 32 steps (the in-step batch before stop 23) were ~23 envs, ~5 ms, a
+# call at N = 64 under random actions, most of them for episodes that fall before reading it, and a call that long
+# delayed the next step
 GAP_TOP_UP_AHEAD = 8
 GAP_TOP_UP_ENVS = 8
+
 
 class BufferViews(NamedTuple):
     """numpy views of an env's buffers of the same names (HumanoidVecEnv)."""
