@@ -9,6 +9,7 @@ from the mask sampler and is fixed over the episode.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
@@ -126,7 +127,7 @@ class EpisodeSampler:
         self.weights = np.asarray(mplus.index.weight, dtype=np.float64) / np.sum(mplus.index.weight)
         self._cdf = np.cumsum(self.weights)
         self._cdf /= self._cdf[-1]
-        self._xy_cache: dict[int, np.ndarray] = {}
+        self._xy_cache: dict[int, array] = {}
 
     def reseed(self, seed: int) -> None:
         """Restart the sampler's random streams from a seed."""
@@ -200,17 +201,20 @@ class EpisodeSampler:
         return [self._recipe(*draws) for draws in zip(entries, lengths, turns, firsts, strict=True)]
 
     def _recipe(self, entries: list[int], lengths: list[int], turns: list[float], firsts: list[float]) -> list[tuple]:
-        """One episode's pieces from its draws (see _recipes)."""
+        """One episode's pieces from its draws (see _recipes), in Python floats: a few scalar operations run ~3x
+        faster on them than on numpy's."""
         pieces, filled, end_xy, k = [], 0, None, 0
         while filled < self.length:
             entry = entries[k % 8]
-            motion = self.mplus.get(entry)
-            count = min(lengths[k % 8], self.length - filled, motion.num_frames)
+            xy = self._xy_cache.get(entry)
+            if xy is None:
+                xy = self._root_xy(entry)
+            frames = len(xy) // 2
+            count = min(lengths[k % 8], self.length - filled, frames)
             u = firsts[k] if k < 8 else self.rng.random()
-            start = min(int(u * (motion.num_frames - count + 1)), motion.num_frames - count)
-            xy = self._root_xy(entry, motion)
-            (x0, y0), (x1, y1) = xy[start].tolist(), xy[start + count - 1].tolist()  # Python floats: a few scalar
-            # operations run ~3x faster on them than on numpy's
+            start = min(int(u * (frames - count + 1)), frames - count)
+            end = start + count - 1
+            x0, y0, x1, y1 = xy[2 * start], xy[2 * start + 1], xy[2 * end], xy[2 * end + 1]
             a = turns[k % 8]
             gx, gy = (x0, y0) if end_xy is None else end_xy
             pieces.append((entry, start, count, a, x0, y0, gx, gy))
@@ -220,12 +224,10 @@ class EpisodeSampler:
             k += 1
         return pieces
 
-    def _root_xy(self, entry: int, motion) -> np.ndarray:
-        """Root xy (T, 2) float64 of M+ entry `entry` (its motion), cached by entry (pieces need only their two
-        ends), without keeping the motion, which M+'s own cache may drop."""
-        xy = self._xy_cache.get(entry)
-        if xy is None:
-            xy = self._xy_cache[entry] = motion.frames[:, _ROOT_XY].numpy().astype(np.float64)
+    def _root_xy(self, entry: int) -> array:
+        """Root x, y of M+ entry `entry`'s frames, interleaved (2T doubles, read as Python floats), cached by entry
+        (pieces need only their two ends), without keeping the motion, which M+'s own cache may drop."""
+        xy = self._xy_cache[entry] = array("d", self.mplus.get(entry).frames[:, _ROOT_XY].double().flatten().tolist())
         return xy
 
     def _initial_states(self, n: int, start_xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
