@@ -20,7 +20,7 @@ import torch
 
 from mhc.env import observation_kernel, step_kernel
 from mhc.env.actions import ActionMap, TorqueEstimate, checked_actions, env_list
-from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, frame_mask, ready
+from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, draws_lazily, frame_mask, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.episodes import EpisodeBatch
@@ -35,13 +35,14 @@ class EnvConfig:
     """horizon: lookahead frames H; episode_length: directive frames L per episode; early_termination: end
     episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
     catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions); episode_block: episodes drawn from
-    the source at a time (at most num_envs; see mhc.env.episode_queue); head_frames: frames of a drawn episode's
-    directive the queue writes with its block (more than the horizon), chunk_frames: frames written at a time
-    after that, as the episode reaches them (at N = 64 under random actions, heads of 32 ran 2-3 % faster than 64,
-    24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames); compiled: for long runs, the action
-    map and the post-physics work (after_physics) as numba loops (ActionMap.to_pd_targets_compiled,
-    mhc.env.step_kernel, mhc.env.observation_kernel), equal to the eager torch code at float32 rounding: ~23 s to
-    compile on a machine's first use, ~1 s to load from numba's cache after that."""
+    the source at a time (at most num_envs from a source without draw; see mhc.env.episode_queue); head_frames:
+    frames of a drawn episode's directive the queue writes with its block (more than the horizon), chunk_frames:
+    frames written at a time after that, as the episode reaches them (at N = 64 under random actions, heads of 32
+    ran 2-3 % faster than 64, 24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames);
+    compiled: for long runs, the action map, the post-physics work (after_physics) and the episodes' first
+    observations as numba loops (ActionMap.to_pd_targets_compiled, mhc.env.step_kernel,
+    mhc.env.observation_kernel), equal to the eager torch code at float32 rounding: ~23 s to compile on a
+    machine's first use, ~1 s to load from numba's cache after that."""
 
     horizon: int = 10
     episode_length: int = 300
@@ -155,8 +156,10 @@ class HumanoidVecEnv:
         if num_envs < 1:
             raise ValueError(f"an env needs at least 1 humanoid, got num_envs {num_envs}")
         self.num_envs, self.source, self.config = num_envs, source, config
-        self.queue = EpisodeQueue(source, min(config.episode_block, num_envs), config.head_frames, config.horizon,
-                                  config.compiled)  # fmt: skip
+        # a drawn block writes only its directives' first frames; a sampled one whole directives, so a block of
+        # those is kept to the envs' count (32 whole directives for 1 env would write 32x what a reset uses)
+        block = config.episode_block if draws_lazily(source) else min(config.episode_block, num_envs)
+        self.queue = EpisodeQueue(source, block, config.head_frames, config.horizon, config.compiled)
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
