@@ -23,7 +23,7 @@ from mhc.npzfile import layout_array, read_npz_checked, write_npz_atomic
 
 FALLEN_VERSION = "mhc-fallen-1"
 _ROOT_XY = LAYOUT.indices("root_pos", components=[0, 1])
-RECIPES_PER_PIECE = 8  # recipes drawn between two yields of draw_in_pieces: ~0.4 ms here
+RECIPES_PER_PIECE = 8  # recipes drawn between two yields of draw_in_pieces: ~0.08 ms here warm, ~0.3 in an env
 
 
 class Pieces:
@@ -155,7 +155,7 @@ class EpisodeSampler:
 
     def draw_in_pieces(self, n: int) -> Generator[None, None, DrawnEpisodes]:
         """draw(n) as a generator that yields between pieces of its work (RECIPES_PER_PIECE recipes at a time, then
-        the initial states and masks: ~0.4-0.7 ms each here) and returns what draw(n) returns, with the same draws:
+        the initial states and masks: ~0.1-0.3 ms each here) and returns what draw(n) returns, with the same draws:
         a sharded env's worker draws its next block in the gaps between steps and stops when the next step comes
         (see mhc.env.episode_queue)."""
         recipes = []
@@ -185,7 +185,7 @@ class EpisodeSampler:
 
     def _entries(self, n: int) -> np.ndarray:
         """n M+ entries drawn by weight: what rng.choice(len(weights), n, p=weights) draws (the same uniforms
-        searched in the same normalised CDF; tested), without re-checking p at ~9 µs a call, 9 calls an episode."""
+        searched in the same normalised CDF; tested), without re-checking p at ~9 µs a call."""
         return self._cdf.searchsorted(self.rng.random(n), side="right")
 
     def _recipes(self, n: int) -> list[list[tuple]]:
