@@ -41,8 +41,8 @@ class EnvConfig:
     ran 2-3 % faster than 64, 24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames);
     compiled: for long runs, the action map, the post-physics work (after_physics) and the episodes' first
     observations as numba loops (ActionMap.to_pd_targets_compiled, mhc.env.step_kernel,
-    mhc.env.observation_kernel), equal to the eager torch code at float32 rounding: ~23 s to compile on a
-    machine's first use, ~1 s to load from numba's cache after that."""
+    mhc.env.observation_kernel), equal to the eager torch code at float32 rounding: with the sampler's kernels
+    ~35 s to compile on a machine's first use, ~1 s to load from numba's cache after that."""
 
     horizon: int = 10
     episode_length: int = 300

@@ -131,7 +131,7 @@ class Trainer:
         env_config = EnvConfig(c.env.horizon, c.env.episode_length, True, c.env.no_termination_fraction,
                                compiled=c.env.compiled, physics=c.env.physics())  # fmt: skip
         if c.env.compiled:
-            self.log("the env's numba kernels load from their cache (~1 s; ~23 s to compile on a machine's first run)")
+            self.log("the env's numba kernels load from their cache (~1 s; ~35 s to compile on a machine's first run)")
         if c.env.workers == 1:
             self.env = HumanoidVecEnv(c.num_envs, samplers[0], env_config)
         else:  # whole envs in the workers: their env logic runs in parallel (see mhc.env.sharded)
