@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -23,9 +24,21 @@ def progress(total: int, desc: str, unit: str = "clip"):
 
 
 def print_json(payload: dict) -> None:
-    """The machine-readable summary on stdout."""
-    json.dump(payload, sys.stdout, indent=2, default=str)
+    """The machine-readable summary on stdout, strict JSON: NaN and infinities (a statistic with nothing to count
+    yet) become null, which json.dump would write as NaN, a token JSON parsers refuse."""
+    json.dump(_strict(payload), sys.stdout, indent=2, default=str, allow_nan=False)
     sys.stdout.write("\n")
+
+
+def _strict(value):
+    """value with every non-finite float, in nested dicts, lists and tuples, as None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    return value
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> int:

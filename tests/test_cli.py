@@ -110,3 +110,16 @@ def test_augment_and_render_a_combination(tmp_path):
     assert unknown.returncode == 2 and "unknown mask preset 'telepathy'" in unknown.stderr
     bad = mhc("augment", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "x.npz"), check=False)
     assert bad.returncode == 2 and "missing.npz: no such dataset file" in bad.stderr
+
+
+def test_json_summaries_are_strict_json(capsys):
+    """A statistic with nothing to count yet (NaN) or an infinity comes out as null, not as the NaN token that
+    JSON parsers other than Python's refuse."""
+    from cli.common import print_json
+
+    def refuse(token):
+        raise ValueError(f"non-standard JSON token {token}")
+
+    print_json({"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf"), "e": 2}, "f": (3.0, "x")})
+    parsed = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert parsed == {"a": None, "b": [1.0, None], "c": {"d": None, "e": 2}, "f": [3.0, "x"]}

@@ -44,7 +44,9 @@ class TrainLogger:
         tmp.replace(self.path)
 
     def log(self, iteration: int, scalars: dict) -> None:
-        row = {"iteration": iteration, **{k: v for k, v in scalars.items() if _is_number(v)}}
+        """One row: the numbers among scalars. The first row fixes the CSV's columns, so a value that is not known
+        in every iteration (NaN: no episode ended, say) still names its column there, with an empty cell."""
+        row = {"iteration": iteration, **{k: v for k, v in scalars.items() if _is_scalar(v)}}
         new = self.columns is None
         if new:
             self.columns = list(row)
@@ -52,10 +54,10 @@ class TrainLogger:
             writer = csv.DictWriter(f, self.columns, extrasaction="ignore")
             if new:
                 writer.writeheader()
-            writer.writerow({k: row.get(k, "") for k in self.columns})
+            writer.writerow({k: row[k] if _is_number(row.get(k)) else "" for k in self.columns})
         if self.writer is not None:
             for key, value in row.items():
-                if key != "iteration":
+                if key != "iteration" and _is_number(value):
                     self.writer.add_scalar(key, value, iteration)
             self.writer.flush()
 
@@ -64,8 +66,12 @@ class TrainLogger:
             self.writer.close()
 
 
+def _is_scalar(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v))
+    return _is_scalar(v) and math.isfinite(float(v))
 
 
 def read_progress(run_dir: Path) -> dict[str, list[float]]:

@@ -10,6 +10,7 @@ Reward per step: r = 0.5 r_tr + 0.5 r_st - c (weights in the amp section).
 
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from dataclasses import dataclass
@@ -249,10 +250,11 @@ class Trainer:
                 self.frames.start(ids, obs[ids, :POSE_SIZE])
         self.obs = obs
         stats = {f"mean_{k}": v / steps for k, v in sums.items()}
-        if ended["episodes"]:
-            stats["episode_length"] = float(np.mean(ended["lengths"]))
-            stats["episode_tracking_return"] = float(np.mean(ended["returns"]))
-            stats["fall_rate"] = ended["falls"] / ended["episodes"]
+        # NaN in an iteration where no episode ended: the log still has the columns (its first row fixes them)
+        count = ended["episodes"]
+        stats["episode_length"] = float(np.mean(ended["lengths"])) if count else math.nan
+        stats["episode_tracking_return"] = float(np.mean(ended["returns"])) if count else math.nan
+        stats["fall_rate"] = ended["falls"] / count if count else math.nan
         stats["tracking_steps"], stats["energy_steps"] = tracking, energy
         return rollout, window_numbers, rollout.weight > 0, timeouts, stats
 
