@@ -1,7 +1,8 @@
 """Per-iteration scalars to a CSV (progress.csv) and TensorBoard event files (tb/) in the run folder.
 
-The CSV's columns are fixed by the first row; a resumed run appends to it, after dropping rows past the
-checkpoint it resumed from, so the file always matches the checkpointed run.
+The CSV's columns are those of the first row, and a row with a new scalar adds its column (the file rewritten,
+earlier rows with empty cells); a resumed run appends to it, after dropping rows past the checkpoint it resumed
+from, so the file always matches the checkpointed run.
 """
 
 from __future__ import annotations
@@ -29,29 +30,39 @@ class TrainLogger:
 
             self.writer = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=resume_iteration)
 
-    def _truncate(self, iteration: int) -> None:
+    def _read_rows(self) -> list[dict]:
         with self.path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
-        if not rows:
-            return
-        self.columns = list(rows[0])
-        rows = [r for r in rows if int(float(r["iteration"])) <= iteration]
+            return list(csv.DictReader(f))
+
+    def _rewrite(self, rows: list[dict]) -> None:
+        """The CSV as rows under self.columns, written to a temporary file and renamed over it."""
         tmp = self.path.with_suffix(".tmp")
         with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, self.columns)
+            writer = csv.DictWriter(f, self.columns, restval="")
             writer.writeheader()
             writer.writerows(rows)
         tmp.replace(self.path)
 
+    def _truncate(self, iteration: int) -> None:
+        rows = self._read_rows()
+        if not rows:
+            return
+        self.columns = list(rows[0])
+        self._rewrite([r for r in rows if int(float(r["iteration"])) <= iteration])
+
     def log(self, iteration: int, scalars: dict) -> None:
-        """One row: the numbers among scalars. The first row fixes the CSV's columns, so a value that is not known
-        in every iteration (NaN: no episode ended, say) still names its column there, with an empty cell."""
+        """One row: the numbers among scalars, NaN and infinities as empty cells (a value not known in every
+        iteration, such as the episode statistics where no episode ended, keeps its column)."""
         row = {"iteration": iteration, **{k: v for k, v in scalars.items() if _is_scalar(v)}}
         new = self.columns is None
         if new:
             self.columns = list(row)
+        elif any(k not in self.columns for k in row):  # a scalar first seen now: its column, empty above
+            rows = self._read_rows()
+            self.columns += [k for k in row if k not in self.columns]
+            self._rewrite(rows)
         with self.path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, self.columns, extrasaction="ignore")
+            writer = csv.DictWriter(f, self.columns)
             if new:
                 writer.writeheader()
             writer.writerow({k: row[k] if _is_number(row.get(k)) else "" for k in self.columns})
