@@ -55,7 +55,7 @@ def main() -> None:
     print(f"config {args.config}: {config.num_envs} envs ({config.env.workers} workers), rollout {config.ppo.rollout}, "
           f"epochs {config.ppo.epochs}, torch threads {torch.get_num_threads()}")
     print(f"setup {setup:.1f} s; {done} samples in {elapsed:.1f} s after the first iteration")
-    if done == 0:  # the first iteration (with the kernels' first compile on a machine, ~23 s) took the whole budget
+    if done == 0:  # the first iteration (with the kernels' first compile on a machine, ~35 s) took the whole budget
         raise SystemExit(f"bench_train: no iteration after the first one within {args.seconds:.0f} s; raise --seconds")
     print(f"samples/s {done / elapsed:.0f}   samples/h {3600 * done / elapsed / 1e6:.2f} M")
     iterations = (done // (config.num_envs * config.ppo.rollout)) or 1

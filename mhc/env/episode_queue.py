@@ -28,7 +28,7 @@ from mhc.env.observations import observation_of
 from mhc.episodes import DrawnEpisodes, EpisodeBatch, Pieces
 from mhc.sim.world import SimState, state_from_frames
 
-HEAD_ROWS_PER_PIECE = 16  # episodes whose heads ready_in_pieces writes between two yields: ~0.9 ms here
+HEAD_ROWS_PER_PIECE = 16  # episodes whose heads ready_in_pieces writes between two yields: ~0.5 ms in an env here
 
 
 @dataclass
@@ -75,8 +75,9 @@ def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: in
 def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: int,
                     compiled: bool = False) -> Generator[None, None, ReadyEpisodes]:  # fmt: skip
     """ready(...) as a generator that yields between pieces of its work (the heads HEAD_ROWS_PER_PIECE episodes at
-    a time, the look blocks, the first observations and initial states: ~0.4-1 ms each for a block of 32 here)
-    and returns what ready returns. Each episode's rows are computed as in one call: the results are the same."""
+    a time, the look blocks, the first observations and initial states: ~0.1-0.5 ms each for a block of 32 in an
+    env here, torch's first observations ~1.2) and returns what ready returns. Each episode's rows are computed as
+    in one call: the results are the same."""
     if isinstance(episodes, DrawnEpisodes):
         heads = []
         for start in range(0, len(episodes.recipes), HEAD_ROWS_PER_PIECE):
@@ -141,7 +142,7 @@ class EpisodeQueue:
         self.used = 0
 
     def prefetch(self, more: Callable[[], bool] | None = None) -> None:
-        """Prepare the next block ahead while the current one is handed out, piece by piece (~0.4-1 ms each here)
+        """Prepare the next block ahead while the current one is handed out, piece by piece (~0.1-0.5 ms each here)
         for as long as more() is true (to the end when more is None), going on from where the last call stopped:
         the same draws in the same order, made at moments that suit the caller. A sharded env's worker runs it
         between steps with more() = no command waiting: drawn in one go, a block (~6 ms here, more with both
