@@ -174,14 +174,24 @@ class EpisodeSampler:
         directive = torch.empty(len(recipes), hi - lo, LAYOUT.size)
         out = directive.numpy()
         for i, recipe in enumerate(recipes):
-            offset = 0
-            for entry, start, count, a, px, py, gx, gy in recipe:
-                a0, a1 = max(lo, offset), min(hi, offset + count)
-                if a0 < a1:
-                    frames = self.mplus.get(entry).frames.numpy()
-                    copy_yawed(frames, start + a0 - offset, out[i, a0 - lo : a1 - lo], a, (px, py), (gx, gy))
-                offset += count
+            self._write_recipe(recipe, lo, hi, out[i])
         return directive
+
+    def write_frames(self, recipes: list, lo: int, hi: int, directive: np.ndarray, rows) -> None:
+        """frames(recipes, lo, hi) written straight into directive[rows[k], lo:hi] (directive: (N, L, F) float32,
+        an env's buffer), with no copy in between."""
+        for recipe, row in zip(recipes, rows, strict=True):
+            self._write_recipe(recipe, lo, hi, directive[row, lo:hi])
+
+    def _write_recipe(self, recipe: list, lo: int, hi: int, out: np.ndarray) -> None:
+        """Frames lo..hi-1 of one recipe's directive into out (hi - lo, F)."""
+        offset = 0
+        for entry, start, count, a, px, py, gx, gy in recipe:
+            a0, a1 = max(lo, offset), min(hi, offset + count)
+            if a0 < a1:
+                frames = self.mplus.get(entry).frames.numpy()
+                copy_yawed(frames, start + a0 - offset, out[a0 - lo : a1 - lo], a, (px, py), (gx, gy))
+            offset += count
 
     def _entries(self, n: int) -> np.ndarray:
         """n M+ entries drawn by weight: what rng.choice(len(weights), n, p=weights) draws (the same uniforms

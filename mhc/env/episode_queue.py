@@ -1,16 +1,18 @@
 """Episodes drawn from an env's episode source a block at a time, made ready for the env, handed out in order.
 
-An env resets a few envs a step (~3 of 64 under random actions), and drawing episodes one or two at a time costs
-most of a draw's fixed overhead per episode: the M+ sampler takes ~1.3 ms an episode at 1, ~0.3 at 32 (see
-docs/architecture.md). What the env derives from each episode (the lookahead's look blocks, the initial state as a
-simulator state, the first observation) is likewise cheaper per episode in a block, and handing out consecutive
-rows copies nothing.
+An env resets about one env a step at N = 16 under random actions, and drawing episodes one or two at a time
+costs most of a draw's fixed overhead per episode: the M+ sampler takes ~1.3 ms an episode at 1, ~0.3 at 32 (see
+docs/architecture.md). The initial states as simulator states are likewise cheaper per episode in a block, and
+handing out consecutive rows copies nothing.
 
-A source that can draw episodes without writing their directives (`draw(k)`, then `frames(recipes, lo, hi)`, as
-the M+ sampler can) is drawn that way: the queue writes the first `head` frames of a whole block's directives in
-one call, the env writes the rest a chunk at a time as the episode gets there, and an episode that ends early (a
-fall: ~18 steps on average under random actions) never has its other ~240 frames written, turned or made into look
-blocks.
+A source that can draw episodes without writing their directives (`draw(k)`, then `write_frames(recipes, lo, hi,
+directive, rows)`, as the M+ sampler can) is drawn that way: the env writes each directive straight into its own
+buffers a chunk at a time as the episode gets there, its first chunk when the episode starts, so an episode that
+ends early (a fall: ~18 steps on average under random actions) never has its other ~240 frames written, turned
+or made into look blocks. (Until stop 24 the queue wrote the first 32 frames of a whole block, 1.4 MB, and their
+look blocks, 1.2 MB, which the env then copied into its buffers: in a step, with the caches cold after the
+physics, that took ~0.2 ms an episode.) A source that only samples whole directives has them and their look
+blocks made here.
 
 Exact resume: the queue keeps the source's random state from just before it drew the current block. Restoring it
 redraws the same block and skips what was handed out, so the source ends in the state it had.
@@ -23,32 +25,28 @@ from dataclasses import dataclass
 
 import torch
 
-from mhc.env.observation_kernel import look_blocks, observe
-from mhc.env.observations import observation_of
+from mhc.env.observation_kernel import look_blocks
 from mhc.episodes import DrawnEpisodes, EpisodeBatch, Pieces
 from mhc.sim.world import SimState, state_from_frames
-
-HEAD_ROWS_PER_PIECE = 16  # episodes whose heads ready_in_pieces writes between two yields: ~0.5 ms in an env here
 
 
 @dataclass
 class ReadyEpisodes:
-    """Episodes with what the env derives from them once: their first directive frames (K, W, F) and those
-    frames' look blocks (K, W, LOOK_WIDTH): all L of a sampled episode, the first `head` of a drawn one (whose other
-    frames the env writes as it goes); the initial states as simulator states; and the first observations (K, O)."""
+    """Episodes with what the env derives from them once: a sampled episode's whole directive (K, L, F) and its
+    look blocks (K, L, LOOK_WIDTH) (None for drawn episodes, which the env writes as it goes), and the initial
+    states as simulator states."""
 
     episodes: EpisodeBatch | DrawnEpisodes
-    directive: torch.Tensor
-    look: torch.Tensor
+    directive: torch.Tensor | None
+    look: torch.Tensor | None
     init_state: SimState
-    obs: torch.Tensor
 
     def __len__(self) -> int:
         return self.episodes.init.shape[0]
 
     @property
     def drawn(self) -> bool:
-        """Whether the directives may have frames still to be written (source.frames)."""
+        """Whether the directives are still to be written (source.write_frames)."""
         return isinstance(self.episodes, DrawnEpisodes)
 
     @property
@@ -58,45 +56,27 @@ class ReadyEpisodes:
 
     def rows(self, sel: slice) -> ReadyEpisodes:
         """A run of consecutive episodes (views, no copies)."""
-        return ReadyEpisodes(self.episodes.select(sel), self.directive[sel], self.look[sel], self.init_state.select(sel),
-                             self.obs[sel])  # fmt: skip
+        if self.drawn:
+            return ReadyEpisodes(self.episodes.select(sel), None, None, self.init_state.select(sel))
+        return ReadyEpisodes(self.episodes.select(sel), self.directive[sel], self.look[sel],
+                             self.init_state.select(sel))  # fmt: skip
 
 
-def ready(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: int,
-          compiled: bool = False) -> ReadyEpisodes:  # fmt: skip
-    """Episodes made ready for an env of lookahead `horizon`; drawn ones (from `source`) with their first `head`
-    (> horizon) frames written; the first observations by the compiled env's kernel when `compiled` (as its steps'
-    are: ~0.05 ms for a block of 32 against torch's ~1.2). A block's heads and first observations are made in one
-    call: at ~3 episodes a call (the resets of one step) a third of the frames' and look blocks' cost, and most of
-    the observations', was the call's own."""
-    return Pieces(ready_in_pieces(episodes, horizon, source, head, compiled)).finish()
+def ready(episodes: EpisodeBatch | DrawnEpisodes) -> ReadyEpisodes:
+    """Episodes made ready for an env: sampled ones with their look blocks."""
+    return Pieces(ready_in_pieces(episodes)).finish()
 
 
-def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes, horizon: int, source, head: int,
-                    compiled: bool = False) -> Generator[None, None, ReadyEpisodes]:  # fmt: skip
-    """ready(...) as a generator that yields between pieces of its work (the heads HEAD_ROWS_PER_PIECE episodes at
-    a time, the look blocks, the first observations and initial states: ~0.1-0.5 ms each for a block of 32 in an
-    env here, torch's first observations ~1.2) and returns what ready returns. Each episode's rows are computed as
-    in one call: the results are the same."""
+def ready_in_pieces(episodes: EpisodeBatch | DrawnEpisodes) -> Generator[None, None, ReadyEpisodes]:
+    """ready(episodes) as a generator that yields between pieces of its work (a sampled block's look blocks, the
+    initial states) and returns what ready returns."""
     if isinstance(episodes, DrawnEpisodes):
-        heads = []
-        for start in range(0, len(episodes.recipes), HEAD_ROWS_PER_PIECE):
-            recipes = episodes.recipes[start : start + HEAD_ROWS_PER_PIECE]
-            heads.append(source.frames(recipes, 0, min(head, episodes.length)))
-            yield
-        directive = torch.cat(heads) if len(heads) > 1 else heads[0]
+        directive = look = None
     else:
         directive = episodes.directive
-    look = look_blocks(directive, frame_mask(episodes))
-    yield
-    if compiled and look.shape[1] > horizon:
-        obs = observe(episodes.init.float().contiguous(), look, torch.zeros(len(look), dtype=torch.long), horizon)
-    else:  # at t = 0 the lookahead is frames 1..H, the last frame repeated past a directive's end (as the env pads
-        # it)
-        window = look.index_select(1, torch.arange(1, horizon + 1).clamp(max=look.shape[1] - 1))
-        obs = observation_of(episodes.init, window)
-    yield
-    return ReadyEpisodes(episodes, directive, look, state_from_frames(episodes.init), obs)
+        look = look_blocks(directive, frame_mask(episodes))
+        yield
+    return ReadyEpisodes(episodes, directive, look, state_from_frames(episodes.init))
 
 
 def frame_mask(episodes: EpisodeBatch | DrawnEpisodes) -> torch.Tensor:
@@ -107,19 +87,17 @@ def frame_mask(episodes: EpisodeBatch | DrawnEpisodes) -> torch.Tensor:
 
 def draws_lazily(source) -> bool:
     """Whether a source can draw episodes and write their frames later."""
-    return hasattr(source, "draw") and hasattr(source, "frames")
+    return hasattr(source, "draw") and hasattr(source, "write_frames")
 
 
 class EpisodeQueue:
-    """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time and made ready for an env of
-    lookahead `horizon` (a compiled one's when `compiled`: see ready), drawn ones with their first `head` frames
-    written; `take(n)` hands out the next n."""
+    """Episodes of `source.draw(k)` (or `source.sample(k)`) drawn `block` at a time and made ready for an env (see
+    ready); `take(n)` hands out the next n."""
 
-    def __init__(self, source, block: int, head: int = 32, horizon: int = 10, compiled: bool = False):
-        if block < 1 or head <= horizon:
-            raise ValueError(f"episode block must be at least 1 and head more than horizon {horizon}, got {block} "
-                             f"and {head}")  # fmt: skip
-        self.source, self.block, self.head, self.horizon, self.compiled = source, block, head, horizon, compiled
+    def __init__(self, source, block: int):
+        if block < 1:
+            raise ValueError(f"episode block must be at least 1, got {block}")
+        self.source, self.block = source, block
         self.block_episodes, self.used = None, 0
         self._state_before = None
         self._next = None  # Pieces of the next block (source state before it, block), drawn ahead by prefetch
@@ -133,7 +111,7 @@ class EpisodeQueue:
         else:
             drawn = self.source.draw(self.block) if draws_lazily(self.source) else self.source.sample(self.block)
             yield
-        episodes = yield from ready_in_pieces(drawn, self.horizon, self.source, self.head, self.compiled)
+        episodes = yield from ready_in_pieces(drawn)
         return state, episodes
 
     def _draw(self) -> None:

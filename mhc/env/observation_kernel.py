@@ -88,29 +88,32 @@ _ARRAYS = TABLES.arrays()
 
 
 @compiled
-def _observe(frames, look, t, horizon, scalars, copy_src, copy_dst, turn_src, turn_dst, pair_x, pair_given_x,
+def _observe(frames, look, rows, t, horizon, scalars, copy_src, copy_dst, turn_src, turn_dst, pair_x, pair_given_x,
              pair_given_y, pair_point, out):  # fmt: skip
-    """out (N, POSE_SIZE + H * width) from frames (N, F), look blocks (N, L, LOOK_WIDTH) and times t (N,); returns
-    the first env whose lookahead runs past L (nothing written for it or after it), -1 when none does."""
+    """out (K, POSE_SIZE + H * width) of envs rows (K,) from their frames (K, F), and every env's look blocks (N, L,
+    LOOK_WIDTH) and times t (N,); returns the first of the K whose lookahead runs past L (nothing written for it or
+    after it), -1 when none does."""
     root_pos, root_quat, pose_size, width = scalars[0], scalars[1], scalars[2], scalars[3]
-    for i in range(frames.shape[0]):
+    for k in range(frames.shape[0]):
+        i = rows[k]
         if t[i] < -1 or t[i] + horizon >= look.shape[1]:
-            return i
+            return k
         qx, qy, qz, qw = (
-            frames[i, root_quat],
-            frames[i, root_quat + 1],
-            frames[i, root_quat + 2],
-            frames[i, root_quat + 3],
+            frames[k, root_quat],
+            frames[k, root_quat + 1],
+            frames[k, root_quat + 2],
+            frames[k, root_quat + 3],
         )
         # the heading: the yaw of the root's x axis, as rotations.heading_angle computes it
         yaw = np.arctan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
         c, s = np.float32(np.cos(yaw)), np.float32(np.sin(yaw))  # float32 arithmetic below, as torch's
-        for k in range(copy_src.shape[0]):
-            out[i, copy_dst[k]] = frames[i, copy_src[k]]
-        for k in range(turn_src.shape[0]):
-            x, y, a = frames[i, turn_src[k]], frames[i, turn_src[k] + 1], turn_dst[k]
-            out[i, a], out[i, a + 1], out[i, a + 2] = c * x + s * y, c * y - s * x, frames[i, turn_src[k] + 2]
-        ox, oy, o = frames[i, root_pos], frames[i, root_pos + 1], out[i]
+        f, o = frames[k], out[k]
+        for m in range(copy_src.shape[0]):
+            o[copy_dst[m]] = f[copy_src[m]]
+        for m in range(turn_src.shape[0]):
+            x, y, a = f[turn_src[m]], f[turn_src[m] + 1], turn_dst[m]
+            o[a], o[a + 1], o[a + 2] = c * x + s * y, c * y - s * x, f[turn_src[m] + 2]
+        ox, oy = f[root_pos], f[root_pos + 1]
         for h in range(horizon):
             block, base = look[i, t[i] + 1 + h], pose_size + h * width  # one view a frame: indexing 3D arrays
             o[base : base + width] = block[:width]  # in the loop below ran ~1.4x slower
@@ -125,18 +128,26 @@ def _observe(frames, look, t, horizon, scalars, copy_src, copy_dst, turn_src, tu
 
 
 def observe(frames: torch.Tensor, look: torch.Tensor, t: torch.Tensor, horizon: int,
-            out: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
-    """Observations (N, O) of every env: simulated frames (N, F) float32, every env's look blocks (N, L,
-    LOOK_WIDTH) float32, times t (N,) (the lookahead is frames t+1..t+H, which the directive's padding keeps inside
-    L); written into `out` when given."""
-    n = frames.shape[0]
-    out = torch.empty(n, POSE_SIZE + lookahead_size(horizon)) if out is None else out
-    if look.shape[0] != n or t.shape != (n,) or out.shape != (n, POSE_SIZE + lookahead_size(horizon)):
-        raise ValueError(f"observe: frames {tuple(frames.shape)}, look {tuple(look.shape)}, t {tuple(t.shape)} and "
-                         f"out {tuple(out.shape)} do not fit {n} envs and a lookahead of {horizon}")  # fmt: skip
-    bad = _observe(frames.contiguous().numpy(), look.numpy(), t.numpy(), horizon, *_ARRAYS, out.numpy())
+            out: torch.Tensor | None = None, rows: np.ndarray | None = None) -> torch.Tensor:  # fmt: skip
+    """Observations (K, O) of envs `rows` (K,) (all N when None): their simulated frames (K, F) float32, and every
+    env's look blocks (N, L, LOOK_WIDTH) float32 and times t (N,) (the lookahead is frames t+1..t+H, which the
+    directive's padding keeps inside L); written into `out` when given."""
+    k, n = frames.shape[0], look.shape[0]
+    if rows is None:
+        rows, fits = np.arange(k), k == n
+    else:
+        rows = np.asarray(rows, dtype=np.int64)
+        fits = rows.shape == (k,) and (k == 0 or (rows.min() >= 0 and rows.max() < n))
+    out = torch.empty(k, POSE_SIZE + lookahead_size(horizon)) if out is None else out
+    if not fits or t.shape != (n,) or out.shape != (k, POSE_SIZE + lookahead_size(horizon)):
+        which = "" if k == n and np.array_equal(rows, np.arange(k)) else f" of envs {rows.tolist()}"
+        raise ValueError(f"observe: frames {tuple(frames.shape)}{which}, look {tuple(look.shape)}, t "
+                         f"{tuple(t.shape)} and out {tuple(out.shape)} do not fit {n} envs' look blocks and a lookahead "
+                         f"of {horizon}")  # fmt: skip
+    bad = _observe(frames.contiguous().numpy(), look.numpy(), rows, t.numpy(), horizon, *_ARRAYS, out.numpy())
     if bad >= 0:
-        raise ValueError(f"observe: env {bad} at t = {int(t[bad])} looks past its {look.shape[1]} directive frames")
+        i = int(rows[bad])
+        raise ValueError(f"observe: env {i} at t = {int(t[i])} looks past its {look.shape[1]} directive frames")
     return out
 
 
@@ -161,19 +172,21 @@ _LOOK_TABLES = _look_tables()
 
 
 @compiled
-def _look_blocks(frames, mask, runs, look_index, bit_first, bit_width, pair_x, pair_y, bits_at, given_x_at,
-                 given_y_at, out):  # fmt: skip
-    """out (K, W, LOOK_WIDTH) of frames (K, W, F) and masks (K, 1 or W, F), as observations.look_block. A mask's
-    own columns (bits and which pairs are given) and its hidden values are worked out once for all the frames that
-    share it; each frame's values are then copied as runs and the hidden ones zeroed."""
+def _look_blocks(frames, mask, rows, lo, hi, runs, look_index, bit_first, bit_width, pair_x, pair_y, bits_at,
+                 given_x_at, given_y_at, out):  # fmt: skip
+    """out[i, lo:hi] (LOOK_WIDTH values a frame) of frames[i, lo:hi] (F a frame) for each env i of rows (K,), under
+    masks (K, 1 or hi - lo, F), as observations.look_block. A mask's own columns (bits and which pairs are given)
+    and its hidden values are worked out once for all the frames that share it; each frame's values are then copied
+    as runs and the hidden ones zeroed."""
     shared, size = mask.shape[1] == 1, look_index.shape[0]
     given, hidden = np.empty(size, dtype=np.bool_), np.empty(size, dtype=np.int64)
     hidden_count = 0
-    for k in range(frames.shape[0]):
-        for w in range(frames.shape[1]):
-            o, f = out[k, w], frames[k, w]
-            if w == 0 or not shared:
-                m, hidden_count = mask[k, w], 0
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        for w in range(lo, hi):
+            o, f = out[i, w], frames[i, w]
+            if w == lo or not shared:
+                m, hidden_count = mask[k, w - lo], 0
                 for c in range(size):
                     given[c] = m[look_index[c]]
                     if not given[c]:
@@ -187,12 +200,18 @@ def _look_blocks(frames, mask, runs, look_index, bit_first, bit_width, pair_x, p
                 for q in range(pair_x.shape[0]):
                     o[given_x_at + q], o[given_y_at + q] = given[pair_x[q]], given[pair_y[q]]
             else:
-                o[bits_at:] = out[k, 0, bits_at:]
+                o[bits_at:] = out[i, lo, bits_at:]
             for r in range(runs.shape[0]):
                 a, b, n = runs[r, 0], runs[r, 1], runs[r, 2]
                 o[b : b + n] = f[a : a + n]
             for h in range(hidden_count):
                 o[hidden[h]] = 0.0
+
+
+def _run_look_blocks(frames: np.ndarray, mask: np.ndarray, rows: np.ndarray, lo: int, hi: int,
+                     out: np.ndarray) -> None:  # fmt: skip
+    _look_blocks(frames, mask, rows, lo, hi, *_LOOK_TABLES, LOOK_BITS.start, LOOK_GIVEN_X.start, LOOK_GIVEN_Y.start,
+                 out)  # fmt: skip
 
 
 def look_blocks(frames: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -203,6 +222,20 @@ def look_blocks(frames: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"look_blocks: frames {tuple(frames.shape)} and mask {tuple(mask.shape)} must be (K, W, "
                          f"{LAYOUT.size}) and (K, 1 or W, {LAYOUT.size})")  # fmt: skip
     out = torch.empty(k, w, LOOK_WIDTH)
-    _look_blocks(frames.contiguous().numpy(), mask.contiguous().numpy(), *_LOOK_TABLES, LOOK_BITS.start,
-                 LOOK_GIVEN_X.start, LOOK_GIVEN_Y.start, out.numpy())  # fmt: skip
+    _run_look_blocks(frames.contiguous().numpy(), mask.contiguous().numpy(), np.arange(k), 0, w, out.numpy())
     return out
+
+
+def write_look_blocks(directive: np.ndarray, mask: np.ndarray, rows: np.ndarray, lo: int, hi: int,
+                      look: np.ndarray) -> None:  # fmt: skip
+    """look_blocks of frames lo..hi-1 of the directives (N, L, F) float32 in rows (K,), under masks (K, 1 or hi - lo,
+    F) bool, written into look (N, L, LOOK_WIDTH) float32 at the same rows and frames: an env's top-ups and episode
+    starts, with no copies in between."""
+    n, length = directive.shape[:2]
+    rows = np.asarray(rows, dtype=np.int64)
+    fits = directive.shape[2] == LAYOUT.size and look.shape == (n, length, LOOK_WIDTH) and 0 <= lo <= hi <= length
+    fits = fits and mask.shape in ((len(rows), 1, LAYOUT.size), (len(rows), hi - lo, LAYOUT.size))
+    if not fits or (len(rows) and (rows.min() < 0 or rows.max() >= n)):
+        raise ValueError(f"write_look_blocks: directive {directive.shape}, mask {mask.shape}, look {look.shape} do "
+                         f"not fit frames {lo}..{hi - 1} of envs {rows.tolist()}")  # fmt: skip
+    _run_look_blocks(directive, mask, rows, lo, hi, look)

@@ -36,8 +36,8 @@ class EnvConfig:
     episodes on a fall; no_termination_fraction: share of envs (the last ones) that never end on a fall, for
     catch-up training; action_centre: "zero" or "mid" (see mhc.env.actions); episode_block: episodes drawn from
     the source at a time (at most num_envs from a source without draw; see mhc.env.episode_queue); head_frames:
-    frames of a drawn episode's directive the queue writes with its block (more than the horizon), chunk_frames:
-    frames written at a time after that, as the episode reaches them (at N = 64 under random actions, heads of 32
+    frames of a drawn episode's directive written when it starts (more than the horizon), chunk_frames: frames
+    written at a time after that, as the episode reaches them (at N = 64 under random actions, heads of 32
     ran 2-3 % faster than 64, 24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames);
     compiled: for long runs, the action map, the post-physics work (after_physics) and the episodes' first
     observations as numba loops (ActionMap.to_pd_targets_compiled, mhc.env.step_kernel,
@@ -159,7 +159,7 @@ class HumanoidVecEnv:
         # a drawn block writes only its directives' first frames; a sampled one whole directives, so a block of
         # those is kept to the envs' count (32 whole directives for 1 env would write 32x what a reset uses)
         block = config.episode_block if draws_lazily(source) else min(config.episode_block, num_envs)
-        self.queue = EpisodeQueue(source, block, config.head_frames, config.horizon, config.compiled)
+        self.queue = EpisodeQueue(source, block)
         self.pool = PhysicsPool(num_envs, workers, config.physics)
         self.actions = ActionMap(config.action_centre)
         self.torque = TorqueEstimate(config.physics.gain_scale)
@@ -202,46 +202,58 @@ class HumanoidVecEnv:
 
     def _start_next(self, env_ids: torch.Tensor) -> torch.Tensor:
         """Start the queue's next episodes in envs env_ids; returns their first observations (K, O)."""
-        start, first = 0, []
-        for chunk in self.queue.take(len(env_ids)):
-            self._start_ready(env_ids[start : start + len(chunk)], chunk)
+        start, rows = 0, env_ids.numpy()
+        for chunk in self.queue.take(len(rows)):
+            self._start_ready(rows[start : start + len(chunk)], chunk)
             start += len(chunk)
-            first.append(chunk.obs)
-        return torch.cat(first)
+        return self._observe_rows(rows)
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
-        config = self.config
-        self._start_ready(env_ids, ready(episodes, config.horizon, self.source, config.head_frames, config.compiled))
+        self._start_ready(env_ids.numpy(), ready(episodes))
 
-    def _start_ready(self, env_ids: torch.Tensor, chunk: ReadyEpisodes) -> None:
-        episodes, length = chunk.episodes, chunk.length
+    def _start_ready(self, rows: np.ndarray, chunk: ReadyEpisodes) -> None:
+        """Start the chunk's episodes in envs rows (K,), written through numpy views: a torch index_put of a few
+        rows cost ~20-50 us here after the physics."""
+        episodes, length, views = chunk.episodes, chunk.length, self._views
         if length > self.config.episode_length:
             raise ValueError(f"directive of {length} frames is longer than episode_length {self.config.episode_length}")
-        rows, views = env_ids.numpy(), self._views
-        for k, i in enumerate(rows.tolist()):
-            self.recipes[i] = episodes.recipes[k] if chunk.drawn else None
-        self._put_frames(rows, 0, chunk.directive, chunk.look, frame_mask(episodes), length)
         views.last_frame[rows], views.t[rows] = length - 1, 0
         views.fallen_start[rows], views.started[rows] = episodes.fallen.numpy(), True
-        self.prev_action[env_ids] = 0.0  # prev_action and frames are replaced each step: no lasting views
+        if chunk.drawn:
+            for i, recipe in zip(rows.tolist(), episodes.recipes, strict=True):
+                self.recipes[i] = recipe
+            self._write_frames(rows, 0, min(self.config.head_frames, length), episodes.mask.numpy(), length)
+        else:
+            for i in rows.tolist():
+                self.recipes[i] = None
+            self._put_frames(rows, 0, chunk.directive, chunk.look, frame_mask(episodes), length)
+        # prev_action and frames are replaced each step, so they have no lasting views
+        self.prev_action.numpy()[rows] = 0.0
+        self.frames.numpy()[rows] = episodes.init.numpy()
         self.pool.reset(rows, chunk.init_state)
-        self.frames[env_ids] = episodes.init.float()
 
     def _write_ahead(self, env_ids: np.ndarray) -> None:
-        """Write the next chunk_frames frames of drawn directives (directive and look blocks; the queue wrote
-        their first), and the padding after a directive's last frame; envs at the same point share one call to
-        the source."""
+        """Write the next chunk_frames frames of drawn directives (and the padding after a directive's last
+        frame); envs at the same point share one call to the source."""
         groups: dict[int, list[int]] = {}
-        written, last_frame = self._views.written, self._views.last_frame
+        written, last_frame, mask = self._views.written, self._views.last_frame, self._views.mask
         for i in env_ids.tolist():
             groups.setdefault(int(written[i]), []).append(i)
         for lo, rows in groups.items():
             length = int(last_frame[rows[0]]) + 1  # drawn episodes of one source share their length
-            hi = min(length, lo + self.config.chunk_frames)
-            frames = self.source.frames([self.recipes[i] for i in rows], lo, hi)
-            mask = self.mask[rows, :1]  # a drawn episode's mask is one for all its frames
-            self._put_frames(rows, lo, frames, observation_kernel.look_blocks(frames, mask), mask, length)
+            rows = np.asarray(rows)
+            self._write_frames(rows, lo, min(length, lo + self.config.chunk_frames), mask[rows, 0], length)
+
+    def _write_frames(self, rows: np.ndarray, lo: int, hi: int, mask: np.ndarray, length: int) -> None:
+        """Directive frames lo..hi-1 of the drawn episodes in envs rows (K,), under their masks (K, F), written
+        straight into the buffers with their masks and look blocks; a directive that ends with them (of `length`
+        frames) padded with its last frame."""
+        views = self._views
+        self.source.write_frames([self.recipes[i] for i in rows.tolist()], lo, hi, views.directive, rows)
+        views.mask[rows, lo:hi] = mask[:, None]
+        observation_kernel.write_look_blocks(views.directive, mask[:, None], rows, lo, hi, views.look)
+        self._written(rows, hi, length)
 
     def _due_within(self, steps: int) -> np.ndarray:
         """(N,) bool: envs whose directive has frames still to write that a step within `steps` would read."""
@@ -263,22 +275,27 @@ class HumanoidVecEnv:
             self._write_ahead(due[start : start + GAP_TOP_UP_ENVS])
         self.queue.prefetch(more)
 
-    def _put_frames(self, rows, lo: int, frames: torch.Tensor, look: torch.Tensor, mask: torch.Tensor,
-                    length: int) -> None:
+    def _put_frames(self, rows: np.ndarray, lo: int, frames: torch.Tensor, look: torch.Tensor, mask: torch.Tensor,
+                    length: int) -> None:  # fmt: skip
         """Directive frames lo.. (K, W, F) of envs `rows`, their look blocks and masks (that broadcast against
-        them) into the buffers; a directive that ends with them (of `length` frames) is padded with its last frame
-        and has nothing left to write. Masks are written with their frames, not whole: at N = 64 under random
-        actions a drawn episode reads ~28 of its 310 frames."""
+        them) into the buffers; a directive that ends with them (of `length` frames) padded with its last frame."""
         hi, views = lo + frames.shape[1], self._views
-        rows = rows.numpy() if isinstance(rows, torch.Tensor) else np.asarray(rows)
         views.directive[rows, lo:hi], views.look[rows, lo:hi] = frames.numpy(), look.numpy()
         views.mask[rows, lo:hi] = mask.numpy()
+        self._written(rows, hi, length)
+
+    def _written(self, rows: np.ndarray, hi: int, length: int) -> None:
+        """Envs rows have their directives written up to frame hi; one that ends there (of `length` frames) is
+        padded with its last frame and has nothing left to write. Masks are written with their frames, not whole:
+        at N = 64 under random actions a drawn episode reads ~28 of its 310 frames."""
+        views = self._views
         if hi == length:
-            views.directive[rows, hi:], views.look[rows, hi:] = frames[:, -1:].numpy(), look[:, -1:].numpy()
-            views.mask[rows, hi:] = mask[:, -1:].numpy()
+            for name in ("directive", "look", "mask"):
+                buffer = getattr(views, name)
+                buffer[rows, hi:] = buffer[rows, hi - 1 : hi]
             for i in rows.tolist():
                 self.recipes[i] = None
-            hi = self.directive.shape[1]
+            hi = views.directive.shape[1]
         views.written[rows] = hi
 
     # -- stepping -------------------------------------------------------------------------------------------
@@ -315,10 +332,10 @@ class HumanoidVecEnv:
                 "fallen_start": self.fallen_start.clone(), "frames": self.frames.clone()}  # fmt: skip
         obs = final_obs
         if done.any():
-            ids = torch.from_numpy(np.flatnonzero(done))
+            ids = np.flatnonzero(done)
             self.blowups += int(invalid.sum())
             obs = final_obs.clone()
-            obs[ids] = self._start_next(ids)
+            obs.numpy()[ids] = self._start_next(torch.from_numpy(ids)).numpy()
         info["blowups"] = self.blowups
         return obs, reward, torch.from_numpy(done), info
 
@@ -341,6 +358,13 @@ class HumanoidVecEnv:
                                         self.prev_action, views.terminate_on_fall, torque)  # fmt: skip
         out["obs"] = observation_kernel.observe(out["frames"], self.look, self.t, self.config.horizon)
         return out
+
+    def _observe_rows(self, rows: np.ndarray) -> torch.Tensor:
+        """Observations (K, O) of envs rows (K,): the compiled kernel's in a compiled env, as its steps'."""
+        if self.config.compiled:
+            frames = torch.from_numpy(self.frames.numpy()[rows])
+            return observation_kernel.observe(frames, self.look, self.t, self.config.horizon, rows=rows)
+        return self.observe(torch.from_numpy(rows))
 
     def _require_started(self) -> None:
         """A RuntimeError naming the envs that have no episode yet (step before reset)."""

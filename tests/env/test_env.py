@@ -173,8 +173,8 @@ def test_the_env_lookahead_equals_the_whole_frame_yaw_under_shared_and_per_frame
 
 
 def test_the_first_observation_of_a_directive_shorter_than_the_horizon_repeats_its_last_frame(deepmimic_dataset):
-    """The queue makes each episode's first observation; past the directive's end its lookahead holds the last
-    frame, as the env's padded buffers do for every later step."""
+    """The env makes each episode's first observation from its buffers, padded past the directive's end with its
+    last frame as for every later step."""
     walk = deepmimic_dataset.get("humanoid3d_walk")
     with HumanoidVecEnv(1, FixedEpisodes(_episodes(walk, length=3, mask="keypoints")),
                         EnvConfig(episode_length=24, horizon=5)) as env:  # fmt: skip
@@ -186,9 +186,9 @@ def test_the_first_observation_of_a_directive_shorter_than_the_horizon_repeats_i
 
 
 def test_drawn_directives_are_written_a_chunk_ahead_and_equal_the_samplers_own(deepmimic_dataset):
-    """The queue writes a drawn episode's first head_frames, the env the rest chunk_frames at a time, always past
-    the H frames a step reads; what it has written is the sampler's sample of the same draws, and the end is padded
-    with the last frame."""
+    """The env writes a drawn episode's first head_frames when it starts, the rest chunk_frames at a time, always
+    past the H frames a step reads; what it has written is the sampler's sample of the same draws, and the end is
+    padded with the last frame."""
     mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
     sampler, reference = (EpisodeSampler(mplus, 60, (20, 40), p_fallen=0.0, seed=7) for _ in range(2))
     config = EnvConfig(episode_length=60, horizon=5, early_termination=False, episode_block=2, head_frames=12,

@@ -1,6 +1,6 @@
 """The episode queue: the sampler's own draws in order (drawn, their frames written on demand equal to its
-samples), a sample-only source's look blocks, initial simulator states as the simulation module builds them,
-and an exact resume from the middle of a block."""
+samples, anywhere in a buffer), a sample-only source's look blocks, initial simulator states as the simulation
+module builds them, and an exact resume from the middle of a block."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import torch
 
 from mhc.augment import MPlus, build_pairs
 from mhc.env.episode_queue import EpisodeQueue
-from mhc.env.observations import look_block, observation_of
+from mhc.env.observations import look_block
 from mhc.episodes import EpisodeSampler, FixedEpisodes
 from mhc.sim.world import SimState, state_from_frames
 
@@ -43,13 +43,17 @@ def test_the_queue_draws_the_samplers_blocks_in_order_and_their_frames_are_sampl
     assert torch.equal(pieces, blocks[1].directive[:2])  # any range of a drawn directive, written apart
 
 
-def test_the_queue_writes_the_heads_of_a_drawn_block_and_their_look_blocks(deepmimic_dataset):
-    queue, reference = EpisodeQueue(_sampler(deepmimic_dataset), 4, head=16), _sampler(deepmimic_dataset)
-    (first,), (rest,) = queue.take(1), queue.take(3)
-    block = reference.sample(4)
-    assert first.length == rest.length == 60 and rest.directive.shape[:2] == (3, 16)
-    assert torch.equal(torch.cat((first.directive, rest.directive)), block.directive[:, :16])
-    assert torch.equal(rest.look, look_block(block.directive[1:, :16], block.mask[1:, None]))
+def test_drawn_frames_written_into_a_buffer_are_the_samplers_own(deepmimic_dataset):
+    """write_frames (an env's episode starts and top-ups) puts frames lo..hi-1 of each recipe into the buffer rows
+    given, in their order, as frames() gives them, and nothing else."""
+    sampler, reference = _sampler(deepmimic_dataset), _sampler(deepmimic_dataset)
+    drawn, block = sampler.draw(3), reference.sample(3)
+    buffer = np.full((5, 60, block.directive.shape[2]), 9.0, dtype=np.float32)
+    sampler.write_frames(drawn.recipes, 10, 42, buffer, np.array([4, 0, 2]))
+    assert torch.equal(torch.from_numpy(buffer[[4, 0, 2], 10:42]), block.directive[:, 10:42])
+    untouched = np.ones((5, 60), dtype=bool)
+    untouched[np.ix_([4, 0, 2], range(10, 42))] = False
+    assert (buffer[untouched] == 9.0).all()
 
 
 def test_a_source_that_only_samples_is_queued_with_its_look_blocks(deepmimic_dataset):
@@ -107,19 +111,19 @@ def _pieces(count: int):
     return lambda: next(allowed, False)
 
 
-def _handed_out(chunks: list) -> dict[str, torch.Tensor]:
-    """What a queue handed out, concatenated: the episodes' heads, look blocks, masks, first observations and
-    initial root positions."""
-    return {"directive": torch.cat([c.directive for c in chunks]), "look": torch.cat([c.look for c in chunks]),
-            "mask": torch.cat([c.episodes.mask for c in chunks]), "obs": torch.cat([c.obs for c in chunks]),
+def _handed_out(queue, chunks: list) -> dict[str, torch.Tensor]:
+    """What a queue handed out, concatenated: the episodes' first 16 frames (as the source writes them), masks,
+    initial states and their root positions."""
+    return {"directive": torch.cat([queue.source.frames(c.episodes.recipes, 0, 16) for c in chunks]),
+            "mask": torch.cat([c.episodes.mask for c in chunks]), "init": torch.cat([c.episodes.init for c in chunks]),
             "root_pos": torch.from_numpy(np.concatenate([c.init_state.root_pos for c in chunks]))}  # fmt: skip
 
 
 def test_a_block_prepared_a_piece_at_a_time_between_takes_holds_the_samplers_next_episodes(deepmimic_dataset):
     """prefetch(more) stops when more() is false (a sharded env's worker: when the next step comes) and goes on
-    from there on its next call; the queue still hands out the sampler's own episodes in order, heads written
-    in two pieces (20 episodes a block) as one call of the sampler writes them."""
-    queue, reference = EpisodeQueue(_sampler(deepmimic_dataset), 20, head=16), _sampler(deepmimic_dataset)
+    from there on its next call; the queue still hands out the sampler's own episodes in order (20 a block, drawn
+    in pieces of 8 recipes)."""
+    queue, reference = EpisodeQueue(_sampler(deepmimic_dataset), 20), _sampler(deepmimic_dataset)
     chunks = queue.take(1)
     before = queue.source.state_dict()["numpy"]
     queue.prefetch(more=_pieces(0))
@@ -134,29 +138,26 @@ def test_a_block_prepared_a_piece_at_a_time_between_takes_holds_the_samplers_nex
         chunks += queue.take(n)
         queue.prefetch(more=_pieces(n % 3))  # 0-2 pieces between takes
     all_heads = torch.cat([b.directive[:, :16] for b in blocks])
-    got, heads = _handed_out(chunks), all_heads[:40]
-    masks = torch.cat([b.mask for b in blocks])[:40]
-    assert torch.equal(got["directive"], heads) and torch.equal(got["mask"], masks)
-    assert torch.equal(got["look"], look_block(heads, masks[:, None]))
-    assert torch.equal(got["obs"], observation_of(torch.cat([b.init for b in blocks])[:40], got["look"][:, 1:11]))
-    init = state_from_frames(torch.cat([b.init for b in blocks])[:40])
-    assert np.array_equal(got["root_pos"].numpy(), init.root_pos)
+    got, init = _handed_out(queue, chunks), torch.cat([b.init for b in blocks])[:40]
+    assert torch.equal(got["directive"], all_heads[:40]) and torch.equal(got["init"], init)
+    assert torch.equal(got["mask"], torch.cat([b.mask for b in blocks])[:40])
+    assert np.array_equal(got["root_pos"].numpy(), state_from_frames(init).root_pos)
     state = queue.state_dict()
-    restored = EpisodeQueue(_sampler(deepmimic_dataset, seed=99), 20, head=16)
+    restored = EpisodeQueue(_sampler(deepmimic_dataset, seed=99), 20)
     restored.load_state_dict(state)
-    assert torch.equal(_handed_out(restored.take(12))["directive"], all_heads[40:52])
+    assert torch.equal(_handed_out(restored, restored.take(12))["directive"], all_heads[40:52])
 
 
 class _FailsOnce(EpisodeSampler):
-    """A sampler whose first draw of heads fails (an unreadable source, say)."""
+    """A sampler whose first draw of initial states fails (an unreadable source, say)."""
 
     failed = False
 
-    def frames(self, recipes, lo, hi):
+    def _initial_states(self, n, start_xy):
         if not self.failed:
             self.failed = True
             raise OSError("frames unreadable")
-        return super().frames(recipes, lo, hi)
+        return super()._initial_states(n, start_xy)
 
 
 def test_a_block_whose_preparation_failed_is_prepared_afresh(deepmimic_dataset):
@@ -165,24 +166,10 @@ def test_a_block_whose_preparation_failed_is_prepared_afresh(deepmimic_dataset):
     source = _FailsOnce(MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0)), 60, (20, 40),
                         p_fallen=0.0, seed=4)  # fmt: skip
     source.failed = True  # the first block is drawn whole
-    queue = EpisodeQueue(source, 4, head=16)
+    queue = EpisodeQueue(source, 4)
     queue.take(4)
     source.failed = False
     with pytest.raises(OSError, match="frames unreadable"):
         queue.prefetch()
     (chunk,) = queue.take(2)
-    assert len(chunk) == 2 and chunk.directive.shape[:2] == (2, 16)
-
-
-def test_a_compiled_envs_queue_makes_the_first_observations_with_its_kernel(deepmimic_dataset):
-    """The same episodes, heads and look blocks; the first observations within float32 rounding of torch's, and for
-    a directive shorter than the horizon (its last frame repeated) torch's own."""
-    plain, compiled = EpisodeQueue(_sampler(deepmimic_dataset), 8, head=16), EpisodeQueue(
-        _sampler(deepmimic_dataset), 8, head=16, compiled=True)  # fmt: skip
-    a, b = plain.take(8)[0], compiled.take(8)[0]
-    assert torch.equal(a.directive, b.directive) and torch.equal(a.look, b.look)
-    assert (a.obs - b.obs).abs().max() < 2e-5 and a.obs.abs().max() > 0.5
-    short = _sampler(deepmimic_dataset).sample(2).select(slice(0, 2))
-    short.directive = short.directive[:, :6].clone()
-    plain, compiled = (EpisodeQueue(FixedEpisodes(short), 2, compiled=flag) for flag in (False, True))
-    assert torch.equal(plain.take(2)[0].obs, compiled.take(2)[0].obs)
+    assert len(chunk) == 2 and chunk.drawn and len(chunk.episodes.recipes) == 2

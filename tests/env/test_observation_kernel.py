@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from mhc.env.observation_kernel import look_blocks, observe
+from mhc.env.observation_kernel import look_blocks, observe, write_look_blocks
 from mhc.env.observations import LOOK_GIVEN_X, LOOK_GIVEN_Y, LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size
 from mhc.env.vec_env import observation
 from mhc.layout import LAYOUT
@@ -58,8 +58,20 @@ def test_a_lookahead_past_the_directive_is_refused():
 
 def test_a_mismatched_batch_is_refused():
     frames, look, t = _case(3, 20, 5, seed=0)
-    with pytest.raises(ValueError, match="do not fit 3 envs"):
+    with pytest.raises(ValueError, match="do not fit 2 envs' look blocks"):
         observe(frames, look[:2], t, 5)
+    with pytest.raises(ValueError, match=r"of envs \[0, 3\]"):  # a row outside the 3 envs
+        observe(frames[:2], look, t, 5, rows=np.array([0, 3]))
+
+
+def test_the_kernel_observes_some_envs_as_it_observes_them_all():
+    """The observations of envs `rows` (an episode start's) from their own frames and every env's look blocks and
+    times: equal to those rows of all envs' observations, in the rows' order."""
+    frames, look, t = _case(6, 30, 10, seed=3)
+    rows = np.array([4, 1, 5])
+    got = observe(frames[rows], look, t, 10, rows=rows)
+    assert torch.equal(got, observe(frames, look, t, 10)[rows])
+    assert observe(frames[:0], look, t, 10, rows=rows[:0]).shape == (0, POSE_SIZE + lookahead_size(10))
 
 
 @pytest.mark.parametrize("per_frame", [False, True])
@@ -76,6 +88,25 @@ def test_the_compiled_look_blocks_equal_the_torch_ones(deepmimic_dataset, per_fr
     expected, got = look_block(frames, mask), look_blocks(frames, mask)
     assert torch.isfinite(expected).all() and torch.equal(got, expected)
     assert (got[2] != 0).any() and (got[4] == 0).all()  # given values pass, none of a mask hiding all
+
+
+def test_look_blocks_written_in_place_equal_those_made_apart(deepmimic_dataset):
+    """write_look_blocks into an env's look buffer: frames lo..hi-1 of the given rows equal look_blocks of those
+    frames, under one mask an episode; every other row and frame keeps what it held."""
+    frames = deepmimic_dataset.get("humanoid3d_walk").frames[:30].float()
+    directive = frames.expand(4, 30, -1).clone().numpy()
+    directive[2] *= 0.5  # rows that differ
+    look = np.full((4, 30, LOOK_WIDTH), 7.0, dtype=np.float32)
+    rows, mask = np.array([2, 0]), np.ones((2, 1, LAYOUT.size), dtype=bool)
+    mask[1, 0, LAYOUT.channel("global_pos").slice] = False
+    write_look_blocks(directive, mask, rows, 5, 17, look)
+    expected = look_blocks(torch.from_numpy(directive[rows, 5:17]), torch.from_numpy(mask))
+    assert torch.equal(torch.from_numpy(look[rows, 5:17]), expected)
+    untouched = np.ones((4, 30), dtype=bool)
+    untouched[np.ix_(rows, range(5, 17))] = False
+    assert (look[untouched] == 7.0).all()
+    with pytest.raises(ValueError, match=r"write_look_blocks: .* do not fit frames 5..30 of envs \[2, 0\]"):
+        write_look_blocks(directive, mask, rows, 5, 31, look)
 
 
 def test_look_blocks_refuse_a_mask_that_does_not_fit():

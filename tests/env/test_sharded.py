@@ -22,10 +22,10 @@ def _samplers(dataset, count: int) -> list[EpisodeSampler]:
 class _FramesFailAfterHead(EpisodeSampler):
     """A sampler whose directives cannot be written past their first frames (a source broken mid-run)."""
 
-    def frames(self, recipes: list, lo: int, hi: int):
+    def write_frames(self, recipes: list, lo: int, hi: int, directive, rows) -> None:
         if lo > 0:
             raise OSError(f"frames {lo}..{hi} unreadable")
-        return super().frames(recipes, lo, hi)
+        super().write_frames(recipes, lo, hi, directive, rows)
 
 
 def _actions(steps: int, n: int) -> list[torch.Tensor]:
