@@ -57,7 +57,6 @@ class BodyTree:
     com_rot: np.ndarray  # (B, 3, 3)
     mass: np.ndarray  # (B,)
     owner: np.ndarray  # (D,) int: the body each generalised velocity moves
-    upper: np.ndarray  # (D, D) bool: owner(j) is owner(k) or one of its ancestors
     inertia_diagonal: np.ndarray  # (B, 3): the simulation's inertias (not the stable PD's: see fitted_inertia)
     velocity_parent: np.ndarray  # (D,) int: the velocity before each one on its branch of the tree (-1: none)
 
@@ -82,9 +81,6 @@ class BodyTree:
         widths = np.where(kind == BALL, 3, np.where(kind == HINGE, 1, 0))
         pos_widths = np.where(kind == BALL, 4, widths)
         owner = np.concatenate([np.zeros(6, dtype=np.int64), np.repeat(np.arange(1, count + 1), widths)])
-        ancestor = np.eye(count + 1, dtype=bool)  # [b, a]: a is b or one of its ancestors
-        for b in range(1, count + 1):
-            ancestor[b] |= ancestor[parent[b - 1]]
         matrix = lambda quats: np.array([p.getMatrixFromQuaternion(q) for q in quats]).reshape(-1, 3, 3)
         vel_col = 6 + np.concatenate([[0], np.cumsum(widths)[:-1]])
         return cls(
@@ -92,14 +88,14 @@ class BodyTree:
             joint_pos=np.array([i[14] for i in info]), joint_rot=matrix([i[15] for i in info]),
             axis=np.array([i[13] for i in info]), com_pos=np.array([d[3] for d in dynamics]),
             com_rot=matrix([d[4] for d in dynamics]), mass=np.array([d[0] for d in dynamics]), owner=owner,
-            upper=ancestor[owner][:, owner].T.copy(), inertia_diagonal=np.array([d[2] for d in dynamics]),
+            inertia_diagonal=np.array([d[2] for d in dynamics]),
             velocity_parent=_velocity_parents(parent, widths, vel_col),
         )  # fmt: skip
 
     def arrays(self) -> tuple:
         """The fields, in order, as the kernels take them."""
         return (self.parent, self.kind, self.pos_col, self.vel_col, self.joint_pos, self.joint_rot, self.axis,
-                self.com_pos, self.com_rot, self.mass, self.owner, self.upper)  # fmt: skip
+                self.com_pos, self.com_rot, self.mass, self.owner, self.velocity_parent)  # fmt: skip
 
 
 def _velocity_parents(parent: np.ndarray, widths: np.ndarray, vel_col: np.ndarray) -> np.ndarray:
@@ -190,10 +186,12 @@ class Workspace:
 
 
 @compiled
-def dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
+def dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, before,
                   inertia, base, positions, velocity, mass_out, bias_out,
                   com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6):  # fmt: skip
-    """M (D, D) and C (D,) of one humanoid into mass_out, bias_out; velocity (D,) = base linear, angular, DoFs."""
+    """M (D, D) and C (D,) of one humanoid into mass_out, bias_out; velocity (D,) = base linear, angular, DoFs;
+    before: BodyTree.velocity_parent. Only M's nonzeros are written, between each velocity and those before it on
+    its branch: the rest of mass_out is left as it was (zero, as the caller allocates it)."""
     links, bodies, d = parent.shape[0], mass.shape[0], owner.shape[0]
     # frames: COM rotations and positions (about the base COM), joint positions and link rotations
     _quat_matrix(base[3], base[4], base[5], base[6], com_r[0])
@@ -250,16 +248,14 @@ def dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, co
     for k in range(d):
         o = owner[k]
         _inertia_times(rot[o], h[o], mass_c[o], s[k, :3], s[k, 3:], f6)
-        for j in range(k + 1):
-            if upper[j, k]:
-                value = 0.0
-                for x in range(6):
-                    value += s[j, x] * f6[x]
-                mass_out[j, k] = value
-                mass_out[k, j] = value
-            else:  # j < k on other branches (velocities follow link order, parents first)
-                mass_out[j, k] = 0.0
-                mass_out[k, j] = 0.0
+        j = k  # k and the velocities before it on its branch: 310 (j, k) of the 595 with j <= k
+        while j >= 0:
+            value = 0.0
+            for x in range(6):
+                value += s[j, x] * f6[x]
+            mass_out[j, k] = value
+            mass_out[k, j] = value
+            j = before[j]
 
 
 @compiled
@@ -306,7 +302,7 @@ def _bias(parent, kind, vel_col, mass, owner, s, h, rot, base_rot, velocity, vel
 
 
 @compiled
-def _dynamics_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
+def _dynamics_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, before,
                    inertia, base, positions, dof_vel, mass_out, bias_out, *work):  # fmt: skip
     d = owner.shape[0]
     velocity = np.empty(d)
@@ -314,7 +310,7 @@ def _dynamics_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, c
         velocity[:6] = base[n, 7:13]
         velocity[6:] = dof_vel[n]
         dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner,
-                      upper, inertia[n % inertia.shape[0]], base[n], positions[n], velocity, mass_out[n],
+                      before, inertia[n % inertia.shape[0]], base[n], positions[n], velocity, mass_out[n],
                       bias_out[n], *work)  # fmt: skip
 
 
@@ -323,7 +319,7 @@ def mass_and_bias(tree: BodyTree, inertia: np.ndarray, base: np.ndarray, positio
     """M (N, D, D) and C (N, D) of N humanoids at raw states (N, 13), (N, W), (N, 28), with rotational inertias
     (K, B, 3, 3) in the COM frames (humanoid n takes inertias n mod K)."""
     n, d = base.shape[0], tree.num_velocities
-    mass, bias = np.empty((n, d, d)), np.empty((n, d))
+    mass, bias = np.zeros((n, d, d)), np.empty((n, d))  # M's zeros are not written
     work = (workspace or Workspace(tree)).arrays
     _dynamics_many(*tree.arrays(), *_contiguous(inertia, base, positions, dof_vel), mass, bias, *work)
     return mass, bias

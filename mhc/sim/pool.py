@@ -121,8 +121,8 @@ class PhysicsPool:
         """Put envs env_ids (K,) in the states (K, ...); the pool's state then holds every env's state, the reset
         ones as given (PyBullet gives them back within 1e-5, tests/sim/test_world.py: reading them back cost
         ~0.25 ms a step at N = 64) and touching nothing."""
-        for f in fields(SimState):
-            getattr(self.state, f.name)[env_ids] = getattr(state, f.name)
+        for mine, given in zip(self.state.arrays(), state.arrays(), strict=True):
+            mine[env_ids] = given
         self.contacts[env_ids] = False
         if self.world is not None:  # in this process: straight from the given states
             self.world.reset_many(env_ids, state, np.arange(len(env_ids)))

@@ -83,18 +83,18 @@ def _tree_solve(a, before, b):
 
 
 @compiled
-def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, upper,
-                    inertia, before, kp, kd, effort, dt, base, positions, dof_vel, targets, torques,
+def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, before,
+                    inertia, kp, kd, effort, dt, base, positions, dof_vel, targets, torques,
                     com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6):  # fmt: skip
     """Stable PD torques (N, 28) of N humanoids toward flat targets (N, W) (the raw positions' layout)."""
     d = owner.shape[0]
     velocity, error, rhs = np.empty(d), np.zeros(d), np.empty(d)
-    system, bias = np.empty((d, d)), np.empty(d)
+    system, bias = np.zeros((d, d)), np.empty(d)  # M and its factor touch only the nonzeros: the rest stays 0
     for n in range(base.shape[0]):
         velocity[:6] = base[n, 7:13]
         velocity[6:] = dof_vel[n]
         dynamics_into(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner,
-                      upper, inertia[0], base[n], positions[n], velocity, system, bias,
+                      before, inertia[0], base[n], positions[n], velocity, system, bias,
                       com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6)  # fmt: skip
         for link in range(parent.shape[0]):
             c, k = pos_col[link], vel_col[link]
@@ -130,7 +130,7 @@ class BatchedStablePD:
                 out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
         """Torques (N, 28) at raw states (N, 13), (N, W), (N, 28) toward flat targets (N, W)."""
         out = np.empty((base.shape[0], self.tree.num_velocities - 6)) if out is None else out
-        _stable_pd_many(*self.tree.arrays(), self.inertia, self.tree.velocity_parent, self.kp, self.kd, self.effort,
+        _stable_pd_many(*self.tree.arrays(), self.inertia, self.kp, self.kd, self.effort,
                         self.dt, base, positions, dof_vel, np.ascontiguousarray(targets, dtype=np.float64), out,
                         *self.workspace.arrays)  # fmt: skip
         return out

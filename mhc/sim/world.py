@@ -394,13 +394,17 @@ class BulletWorld:
     def _read_raw(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """PyBullet's state of humanoids `rows`: base (K, 13) (COM position, quaternion, COM linear and angular
         velocity), joint positions (K, W) and DoF velocities (K, 28); kept as the last read of those rows."""
-        c = self.client
+        c, humanoids, joint_ids = self.client, self.humanoids, self.joints
         base, joints = [], []  # flat Python lists, made arrays once: per-row array writes cost ~0.1 ms more a step
         for i in rows.tolist():
-            body = self.humanoids[i].id
-            base += sum(p.getBasePositionAndOrientation(body, physicsClientId=c), ())
-            base += sum(p.getBaseVelocity(body, physicsClientId=c), ())
-            joints += p.getJointStatesMultiDof(body, self.joints, physicsClientId=c)  # a joint: position, velocity, ...
+            body = humanoids[i].id
+            position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=c)
+            velocity, angular = p.getBaseVelocity(body, physicsClientId=c)
+            base += position  # extending by each tuple: ~30 us less a read of 16 than sum(pair, ()) here
+            base += orientation
+            base += velocity
+            base += angular
+            joints += p.getJointStatesMultiDof(body, joint_ids, physicsClientId=c)  # a joint: position, velocity, ...
         base = np.array(base).reshape(len(rows), 13)
         positions = np.fromiter(chain.from_iterable(map(_first, joints)), float, len(rows) * self._position_width)
         positions = positions.reshape(len(rows), self._position_width)
