@@ -27,8 +27,8 @@ same way.
 The env computes stable PD as its config does (--solver: batched by default, mhc.sim.stable_pd; bullet: PyBullet's
 call per humanoid, as the bare loops).
 usage: python benchmarks/bench_env.py [--seconds 3] [--actuator stable_pd|servo] [--solver batched|bullet]
-       [--bare-solver bullet|batched] [--compiled] [--sizes 1 4 16 64] [--workers 1 2]
-example: python benchmarks/bench_env.py --compiled --sizes 64 --workers 1   (one row, ~1 min)
+       [--bare-solver bullet|batched] [--eager] [--sizes 1 4 16 64] [--workers 1 2]
+example: python benchmarks/bench_env.py --sizes 64 --workers 1   (one row, ~1 min)
 """
 
 from __future__ import annotations
@@ -322,7 +322,8 @@ def main() -> None:
     parser.add_argument("--actuator", default="stable_pd", choices=ACTUATORS)
     parser.add_argument("--solver", default="batched", choices=STABLE_PD_SOLVERS, help="the env's stable PD")
     parser.add_argument("--bare-solver", default="bullet", choices=STABLE_PD_SOLVERS, help="the bare loops' stable PD")
-    parser.add_argument("--compiled", action="store_true", help="the env's numba kernels (actions, post-physics)")
+    parser.add_argument("--eager", action="store_true", help="the env's eager torch kernels, not its numba ones")
+    parser.add_argument("--compiled", action="store_true", help=argparse.SUPPRESS)  # the default; older commands
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64], help="N envs per worker")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], choices=[1, 2], help="P worker counts")
     args = parser.parse_args()
@@ -332,7 +333,7 @@ def main() -> None:
     mplus = embedded_mplus()
     samplers = [EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
     physics = PhysicsConfig(actuator=args.actuator, stable_pd_solver=args.bare_solver)  # the bare loops'
-    config = EnvConfig(compiled=args.compiled, physics=replace(physics, stable_pd_solver=args.solver))
+    config = EnvConfig(compiled=not args.eager, physics=replace(physics, stable_pd_solver=args.solver))
     bare_config = replace(config, physics=physics)
     deepmimic, bare = DeepMimicLoop(1.0 / 60.0), {n: BareLoop(n, physics) for n in args.sizes}
     recorded = pickle.dumps(samplers[0])  # the replays' episode source
@@ -342,7 +343,7 @@ def main() -> None:
     deepmimic_240.close()
     print(f"cores available: {os.cpu_count()}; physics 60 Hz, control 30 Hz, solver iterations 10, {args.actuator} "
           f"(the env's stable PD: {args.solver}; the bare loops': {args.bare_solver}), "
-          f"env kernels {'compiled' if args.compiled else 'eager'}; each row interleaves the env, the replay of its "
+          f"env kernels {'eager' if args.eager else 'compiled'}; each row interleaves the env, the replay of its "
           f"PyBullet work, the settled bare loop and DeepMimic's env at 60 Hz in 0.5 s slices ({args.seconds:g} s of "
           f"each), ratios are medians over the slices")  # fmt: skip
     print(f"pybullet's DeepMimic env at its default 240 Hz: {steps / elapsed:.0f} control steps/s")

@@ -39,10 +39,11 @@ class EnvConfig:
     frames of a drawn episode's directive written when it starts (more than the horizon), chunk_frames: frames
     written at a time after that, as the episode reaches them (at N = 64 under random actions, heads of 32
     ran 2-3 % faster than 64, 24 and 16 1 % and 0 %: an episode that falls after ~18 steps reads ~28 frames);
-    compiled: for long runs, the action map, the post-physics work (after_physics) and the episodes' first
-    observations as numba loops (ActionMap.to_pd_targets_compiled, mhc.env.step_kernel,
-    mhc.env.observation_kernel), equal to the eager torch code at float32 rounding: with the sampler's kernels
-    ~35 s to compile on a machine's first use, ~1 s to load from numba's cache after that."""
+    compiled: the action map, the post-physics work (after_physics) and the observations as numba loops
+    (ActionMap.to_pd_targets_compiled, mhc.env.step_kernel, mhc.env.observation_kernel; the default), equal to the
+    eager torch code (compiled=False, their reference) at float32 rounding, ~1.8x the env steps/s of an evaluation's
+    32 envs: with the sampler's kernels ~35 s to compile on a machine's first use, ~1 s to load from numba's cache
+    after that."""
 
     horizon: int = 10
     episode_length: int = 300
@@ -52,7 +53,7 @@ class EnvConfig:
     episode_block: int = 32
     head_frames: int = 32
     chunk_frames: int = 64
-    compiled: bool = False
+    compiled: bool = True
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
     def __post_init__(self):
@@ -206,7 +207,7 @@ class HumanoidVecEnv:
         for chunk in self.queue.take(len(rows)):
             self._start_ready(rows[start : start + len(chunk)], chunk)
             start += len(chunk)
-        return self._observe_rows(rows)
+        return self.observe(rows)
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
@@ -359,13 +360,6 @@ class HumanoidVecEnv:
         out["obs"] = observation_kernel.observe(out["frames"], self.look, self.t, self.config.horizon)
         return out
 
-    def _observe_rows(self, rows: np.ndarray) -> torch.Tensor:
-        """Observations (K, O) of envs rows (K,): the compiled kernel's in a compiled env, as its steps'."""
-        if self.config.compiled:
-            frames = torch.from_numpy(self.frames.numpy()[rows])
-            return observation_kernel.observe(frames, self.look, self.t, self.config.horizon, rows=rows)
-        return self.observe(torch.from_numpy(rows))
-
     def _require_started(self) -> None:
         """A RuntimeError naming the envs that have no episode yet (step before reset)."""
         waiting = torch.nonzero(~self.started).squeeze(1).tolist()
@@ -374,9 +368,14 @@ class HumanoidVecEnv:
                                f"reset() (or start_episodes) before step()")  # fmt: skip
         self._all_started = True
 
-    def observe(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
-        """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead."""
-        ids = torch.arange(self.num_envs) if env_ids is None else env_ids
+    def observe(self, env_ids: torch.Tensor | np.ndarray | None = None) -> torch.Tensor:
+        """Observations (K, O) of some envs (all by default): pose, then the directive's lookahead; a compiled env's
+        from its observation kernel, as its steps' are."""
+        rows = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
+        if self.config.compiled:
+            frames = torch.from_numpy(self.frames.numpy()[rows])
+            return observation_kernel.observe(frames, self.look, self.t, self.config.horizon, rows=rows)
+        ids = torch.from_numpy(rows)
         return observation(self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
 
     # -- snapshots (exact resume) --------------------------------------------------------------------------

@@ -37,7 +37,8 @@ class EnvSection:
     playback run the controller in the physics it was trained in; stable_pd_solver: who computes stable PD
     ("batched": all humanoids in one compiled call, the energy cost from the applied torques; "bullet": PyBullet's
     call per humanoid, the same physics within 1e-9, the energy from the PD-law estimate); compiled: the env's
-    compiled kernels (EnvConfig.compiled: the action map and the post-physics work as numba loops)."""
+    compiled kernels (EnvConfig.compiled: the action map, the post-physics work and the observations as numba
+    loops; a checkpoint written before the key loads with them off, as it ran)."""
 
     envs_per_worker: int = 32
     workers: int = 1
@@ -52,7 +53,7 @@ class EnvSection:
     actuator: str = "stable_pd"
     stable_pd_solver: str = "batched"
     solver_iterations: int = 10
-    compiled: bool = False
+    compiled: bool = True
 
     def physics(self) -> PhysicsConfig:
         """The physics settings of this env section."""
@@ -250,7 +251,11 @@ def config_to_dict(config: TrainConfig) -> dict:
 
 
 def config_from_dict(values: dict, where: str = "checkpoint") -> TrainConfig:
-    """The inverse of config_to_dict, checked."""
+    """The inverse of config_to_dict, checked. A config saved before env.compiled (its runs ran the eager env)
+    loads with it off: a resumed run steps the env as it did."""
+    env = values.get("env") if isinstance(values, dict) else None
+    if isinstance(env, dict) and "compiled" not in env:
+        values = {**values, "env": {**env, "compiled": False}}
     try:
         return _build(TrainConfig, values, "")
     except ValueError as exc:

@@ -40,6 +40,17 @@ def test_unknown_keys_and_wrong_types_name_the_file_and_key(tmp_path):
     assert load_config(None).env.physics().stable_pd_solver == "batched"
 
 
+def test_the_compiled_env_is_the_default_and_an_older_checkpoint_keeps_the_eager_one():
+    """A config without env.compiled trains with the compiled env; a checkpoint's config saved before the key
+    existed (its run stepped the eager env) loads with it off, so that a resumed run steps as it did."""
+    assert load_config(None).env.compiled and load_config(None, {"env.compiled": "false"}).env.compiled is False
+    saved = config_to_dict(load_config(REPO / "configs" / "smoke.yaml"))
+    del saved["env"]["compiled"]
+    assert config_from_dict(saved).env.compiled is False
+    saved["env"]["compiled"] = True
+    assert config_from_dict(saved).env.compiled is True
+
+
 def test_the_configured_physics_reaches_the_env_and_goes_with_the_checkpoint(tmp_path):
     from mhc.evaluate.harness import ControllerPolicy
     from mhc.train.trainer import Trainer
