@@ -67,8 +67,8 @@ class EpisodeBatch:
 @dataclass
 class DrawnEpisodes:
     """Episodes drawn but not yet written out: init (N, F), mask (N, F), preset (N,), fallen (N,) as in
-    EpisodeBatch, and for each episode its directive's recipe (EpisodeSampler.frames writes any range of it) of
-    `length` frames."""
+    EpisodeBatch, and for each episode its directive's recipe (EpisodeSampler.frames and write_frames write any
+    range of it) of `length` frames."""
 
     init: torch.Tensor
     mask: torch.Tensor
@@ -149,8 +149,8 @@ class EpisodeSampler:
                             drawn.fallen)  # fmt: skip
 
     def draw(self, n: int) -> DrawnEpisodes:
-        """n training episodes with their directives still to be written (`frames`): the same random draws, in
-        the same order, as `sample(n)`, so a drawn episode's frames are those sample would have given."""
+        """n training episodes with their directives still to be written (`frames`, `write_frames`): the same random
+        draws, in the same order, as `sample(n)`, so a drawn episode's frames are those sample would have given."""
         return Pieces(self.draw_in_pieces(n)).finish()
 
     def draw_in_pieces(self, n: int) -> Generator[None, None, DrawnEpisodes]:

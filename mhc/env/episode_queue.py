@@ -9,10 +9,9 @@ A source that can draw episodes without writing their directives (`draw(k)`, the
 directive, rows)`, as the M+ sampler can) is drawn that way: the env writes each directive straight into its own
 buffers a chunk at a time as the episode gets there, its first chunk when the episode starts, so an episode that
 ends early (a fall: ~18 steps on average under random actions) never has its other ~240 frames written, turned
-or made into look blocks. (Until stop 24 the queue wrote the first 32 frames of a whole block, 1.4 MB, and their
-look blocks, 1.2 MB, which the env then copied into its buffers: in a step, with the caches cold after the
-physics, that took ~0.2 ms an episode.) A source that only samples whole directives has them and their look
-blocks made here.
+or made into look blocks. (Until stop 24 the queue wrote the first 32 frames of a whole block, 1.4 MB, their
+look blocks, 1.2 MB, and first observations, which the env then copied into its buffers.) A source that only
+samples whole directives has them and their look blocks made here.
 
 Exact resume: the queue keeps the source's random state from just before it drew the current block. Restoring it
 redraws the same block and skips what was handed out, so the source ends in the state it had.

@@ -142,8 +142,8 @@ def observe(frames: torch.Tensor, look: torch.Tensor, t: torch.Tensor, horizon: 
     if not fits or t.shape != (n,) or out.shape != (k, POSE_SIZE + lookahead_size(horizon)):
         which = "" if k == n and np.array_equal(rows, np.arange(k)) else f" of envs {rows.tolist()}"
         raise ValueError(f"observe: frames {tuple(frames.shape)}{which}, look {tuple(look.shape)}, t "
-                         f"{tuple(t.shape)} and out {tuple(out.shape)} do not fit {n} envs' look blocks and a lookahead "
-                         f"of {horizon}")  # fmt: skip
+                         f"{tuple(t.shape)} and out {tuple(out.shape)} do not fit {n} envs' look blocks and a "
+                         f"lookahead of {horizon}")  # fmt: skip
     bad = _observe(frames.contiguous().numpy(), look.numpy(), rows, t.numpy(), horizon, *_ARRAYS, out.numpy())
     if bad >= 0:
         i = int(rows[bad])

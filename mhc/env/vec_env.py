@@ -1,6 +1,7 @@
 """The vectorised humanoid env: directives in, batched torch observations and reward terms out.
 
-Data flow per control step (all envs at once, torch except the PyBullet calls inside the physics pool):
+Data flow per control step (all envs at once: numba loops by default, torch in the eager env, and the PyBullet calls
+inside the physics pool):
 actions → PD targets → physics (2 substeps at 60 Hz) → state → frames in the layout (FK) → rewards,
 termination → auto-reset of finished envs from the episode source → observations.
 
