@@ -23,6 +23,17 @@ def progress(total: int, desc: str, unit: str = "clip"):
     return tqdm(total=total, desc=desc, unit=unit, disable=not sys.stderr.isatty(), leave=False)
 
 
+def note_first_compile() -> None:
+    """One line on stderr where the env's numba loops (those imported so far) are not cached yet: their first use
+    on a machine compiles them for ~35 s, with nothing on screen otherwise."""
+    from mhc.jit import uncached_kernels
+
+    missing = uncached_kernels()
+    if missing:
+        print(f"mhc: note: compiling {len(missing)} numba kernels, once on this machine (~35 s; cached after)",
+              file=sys.stderr)  # fmt: skip
+
+
 def print_json(payload: dict) -> None:
     """The machine-readable summary on stdout, strict JSON: NaN and infinities (a statistic with nothing to count
     yet) become null, which json.dump would write as NaN, a token JSON parsers refuse."""

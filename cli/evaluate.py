@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 
-from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, print_json, progress
+from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, note_first_compile, print_json, progress
 from mhc.evaluate.protocols import PROTOCOLS
 
 
@@ -58,6 +58,7 @@ def run(args) -> int:
     except (ValueError, OSError) as exc:
         return fail(str(exc))
     policies = [controller] + ([] if args.no_baselines else [ZeroPolicy(), PDTrackingPolicy()])
+    note_first_compile()
     total = sum(c.episode.directive.shape[1] - 1 for c in cases) * len(policies)
     results = {}
     with progress(total, "evaluating", unit="step") as bar:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 
-from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, print_json, progress
+from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, note_first_compile, print_json, progress
 from mhc.dataset import load_dataset
 from mhc.env.fallen import build_fallen_bank
 from mhc.episodes import save_fallen_bank
@@ -36,6 +36,7 @@ def run(args) -> int:
     start = time.perf_counter()
     try:
         dataset = load_dataset(args.dataset)
+        note_first_compile()
         with progress(args.count, "resting poses", unit="pose") as bar:
             frames, drops = build_fallen_bank(dataset, args.count, args.seed, args.settle, progress=bar)
         save_fallen_bank(args.out, frames)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import add_json_flag, add_stage_parser, fail, report_batch, run_each
+from cli.common import add_json_flag, add_stage_parser, fail, note_first_compile, report_batch, run_each
 
 
 def add_parser(subparsers) -> None:
@@ -58,6 +58,8 @@ def run(args) -> int:
     out = Path(args.out)
     if len(args.directives) > 1 and out.suffix:
         return fail(f"{out}: several directives need a folder for -o, not a file")
+    note_first_compile()  # the env's loops are imported with ControllerPolicy's module
+
     def play(path: str) -> dict:
         return _play_one(policy, path, out if out.suffix else out / f"{Path(path).stem}.mp4", (width, height))
 

@@ -10,14 +10,43 @@ compiled function or a global it uses from another file (numba 0.68, the version
 delete the users' caches (`__pycache__/*.nbi`, `*.nbc`; `make clean` does). So each module's loops call only helpers
 of their own file (mhc.sim.stable_pd's call mhc.sim.dynamics' and are the one exception), and the codes below never
 change.
+
+A fresh machine compiles them all on first use (~35 s, silently: numba says nothing), so the commands that build
+an env say so first where `uncached_kernels` finds loops with no cached copy.
 """
 
 from __future__ import annotations
 
+import os
+
 import numba
 
-compiled = numba.njit(cache=True, error_model="numpy")
+_njit = numba.njit(cache=True, error_model="numpy")
 compiled_inline = numba.njit(cache=True, error_model="numpy", inline="always")
+_KERNELS: list = []  # every `compiled` loop of the modules imported so far
+
+
+def compiled(function):
+    """A numba loop, compiled on first call and cached beside its module (see above)."""
+    kernel = _njit(function)
+    _KERNELS.append(kernel)
+    return kernel
+
+
+def uncached_kernels(kernels=None) -> list[str]:
+    """Names of the loops (of `kernels`, default every `compiled` one imported) that numba's cache holds no copy
+    of, so that their first call compiles them. Best effort: it looks for each one's cache index file through
+    numba's own (private) cache object, and finds none missing where that object is laid out otherwise."""
+    missing = []
+    for kernel in _KERNELS if kernels is None else kernels:
+        try:
+            index = kernel._cache._cache_file._index_path  # numba 0.5x-0.6x
+        except AttributeError:
+            return []
+        if not os.path.exists(index):
+            missing.append(kernel.__name__)
+    return missing
+
 
 # a body's joint in the loops' tables
 FIXED, BALL, HINGE = 0, 1, 2
