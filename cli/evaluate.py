@@ -2,7 +2,8 @@
 (zero actions; PD tracking of the directive's joint angles), and write the report: report.json (every number,
 per clip and mask), report.md (Table-1 layout) and masking plots (channel_masks.png, joint_masking.png).
 
-exit codes: 0 report written, 2 bad checkpoint, dataset or protocol.
+exit codes: 0 report written, 2 bad checkpoint, dataset or protocol, 3 a physics worker (--workers) failed or died
+(no report written).
 
 examples:
   mhc evaluate out/smoke/checkpoint.pt --dataset deepmimic --protocol imitation,complete -o out/report
@@ -13,7 +14,16 @@ from __future__ import annotations
 
 import time
 
-from cli.common import EXIT_OK, add_json_flag, add_stage_parser, fail, note_first_compile, print_json, progress
+from cli.common import (
+    EXIT_OK,
+    EXIT_RUN_FAILED,
+    add_json_flag,
+    add_stage_parser,
+    fail,
+    note_first_compile,
+    print_json,
+    progress,
+)
 from mhc.evaluate.protocols import PROTOCOLS
 
 
@@ -42,6 +52,7 @@ def run(args) -> int:
     from mhc.evaluate.harness import ControllerPolicy, PDTrackingPolicy, ZeroPolicy
     from mhc.evaluate.protocols import build_cases
     from mhc.evaluate.report import markdown_table, run_cases, summarise_results, write_report
+    from mhc.ipc import WorkerError
     from mhc.train.config import DataConfig
     from mhc.train.trainer import load_training_dataset
 
@@ -61,10 +72,13 @@ def run(args) -> int:
     note_first_compile()
     total = sum(c.episode.directive.shape[1] - 1 for c in cases) * len(policies)
     results = {}
-    with progress(total, "evaluating", unit="step") as bar:
-        for policy in policies:
-            results[policy.name] = run_cases(policy, cases, controller.horizon, args.workers, progress=bar,
-                                             physics=controller.physics)  # fmt: skip
+    try:
+        with progress(total, "evaluating", unit="step") as bar:
+            for policy in policies:
+                results[policy.name] = run_cases(policy, cases, controller.horizon, args.workers, progress=bar,
+                                                 physics=controller.physics)  # fmt: skip
+    except WorkerError as exc:  # a physics worker (--workers) that failed or died: no report is written
+        return fail(f"evaluation stopped: {exc}", EXIT_RUN_FAILED)
     summary = summarise_results(results)
     meta = {"checkpoint": str(args.checkpoint), "protocols": protocols, "max_frames": args.max_frames,
             "seed": args.seed, "seconds": time.perf_counter() - start}  # fmt: skip

@@ -4,7 +4,8 @@ the vectorised PyBullet env. The run folder gets checkpoint.pt (periodic, and on
 
 Every flag overrides a config key; `--set KEY=VALUE` overrides any other (e.g. --set ppo.lr=1e-4).
 
-exit codes: 0 finished (a limit reached), 2 bad config or input, 130 stopped by SIGINT, 143 by SIGTERM (a
+exit codes: 0 finished (a limit reached), 2 bad config or input, 3 stopped partway (a diverged run, or an env
+worker that failed or died: the last checkpoint stays as it was), 130 stopped by SIGINT, 143 by SIGTERM (a
 checkpoint is written first in both cases).
 
 examples:
@@ -74,6 +75,7 @@ def _config(args):
 
 def run(args) -> int:
     """Build the trainer, train until a limit or a signal, checkpoint; print the summary."""
+    from mhc.ipc import WorkerError
     from mhc.train.trainer import Trainer
 
     try:
@@ -81,6 +83,8 @@ def run(args) -> int:
         trainer = Trainer(config, args.out, resume=args.resume, log=lambda m: print(m, file=sys.stderr))
     except (ValueError, OSError) as exc:
         return fail(str(exc))
+    except WorkerError as exc:  # an env worker that could not build its env
+        return fail(str(exc), EXIT_RUN_FAILED)
     stopped = {}
 
     def on_signal(signum, frame):
@@ -99,7 +103,8 @@ def run(args) -> int:
 
     try:
         last = trainer.train(progress=show)
-    except ValueError as exc:  # a diverged run (non-finite weights or actions), say; nothing more is saved
+    except (ValueError, WorkerError) as exc:  # a diverged run (non-finite weights or actions), or an env worker that
+        # failed or died (killed, out of memory): say which; nothing more is saved
         saved = Path(args.out) / "checkpoint.pt"
         kept = f"{saved} is the last checkpoint" if saved.is_file() else "no checkpoint was written"
         return fail(f"training stopped in iteration {trainer.iteration + 1}: {exc}; {kept}", EXIT_RUN_FAILED)

@@ -1,11 +1,13 @@
 """Worker processes' plumbing: named numpy arrays over one shared-memory block (created by a parent process,
-attached by its workers), and a command receive that stays awake through short gaps."""
+attached by its workers), a command receive that stays awake through short gaps, and the caller's exchange with
+its workers, which names a worker that died instead of passing on its pipe's error."""
 
 from __future__ import annotations
 
 import itertools
 import multiprocessing as mp
 import os
+import signal
 import time
 from multiprocessing import shared_memory
 
@@ -54,6 +56,45 @@ def spawn_worker(target, *args):
     with silenced_output():
         process.start()
     return process, parent
+
+
+class WorkerError(RuntimeError):
+    """A worker that failed a command (its error, passed on) or died while its caller waited on it."""
+
+
+_GONE = (BrokenPipeError, ConnectionResetError, EOFError, OSError)
+
+
+def exchange(conns: list, procs: list, messages: list, role: str) -> list:
+    """Send worker k messages[k], then wait for every reply (blocking: a polling caller takes a core from the
+    workers); returns the replies in worker order. A worker gone meanwhile (killed, out of memory, crashed in C)
+    is a WorkerError naming it and how it ended, not the pipe's BrokenPipeError or EOFError."""
+    for k, (conn, message) in enumerate(zip(conns, messages, strict=True)):
+        try:
+            conn.send(message)
+        except _GONE:
+            raise WorkerError(_gone(role, k, procs[k])) from None
+    replies = []
+    for k, conn in enumerate(conns):
+        try:
+            replies.append(conn.recv())
+        except _GONE:
+            raise WorkerError(_gone(role, k, procs[k])) from None
+    return replies
+
+
+def _gone(role: str, k: int, proc) -> str:
+    """How worker k's process ended, in words."""
+    proc.join(timeout=1)
+    code = proc.exitcode
+    if code is None:
+        how = "closed its pipe but is still running"
+    elif code < 0:
+        name = signal.Signals(-code).name if -code in signal.valid_signals() else f"signal {-code}"
+        how = f"was killed by {name}" + (" (out of memory?)" if -code == signal.SIGKILL else "")
+    else:
+        how = f"exited with code {code}"
+    return f"{role} {k} (pid {proc.pid}) {how}"
 
 
 def stop_workers(conns: list, procs: list, message, timeout: float) -> None:

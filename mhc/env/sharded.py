@@ -18,7 +18,7 @@ import torch
 
 from mhc.env.actions import checked_actions
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
-from mhc.ipc import SharedArrays, receive, spawn_worker, split_rows, stop_workers
+from mhc.ipc import SharedArrays, WorkerError, exchange, receive, spawn_worker, split_rows, stop_workers
 
 
 def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -113,7 +113,7 @@ class ShardedVecEnv:
         failed = [e for e in (self._started(conn) for conn in self.conns) if e is not None]
         if failed:
             self.close()
-            raise RuntimeError(f"env worker failed to start: {failed[0]}")
+            raise WorkerError(f"env worker failed to start: {failed[0]}")
 
     @staticmethod
     def _started(conn) -> str | None:
@@ -130,12 +130,11 @@ class ShardedVecEnv:
     def _run(self, command: str, arguments: list | None = None) -> list:
         """Send a command to every worker (with one argument each) and wait for all of them."""
         arguments = arguments or [None] * len(self.conns)
-        for conn, argument in zip(self.conns, arguments, strict=True):
-            conn.send((command, argument))
-        replies = [conn.recv() for conn in self.conns]  # blocking: a polling caller takes a core from the workers
+        messages = [(command, argument) for argument in arguments]
+        replies = exchange(self.conns, self.procs, messages, "env worker")
         failed = [error for error, _ in replies if error is not None]
         if failed:
-            raise RuntimeError(f"env worker failed: {failed[0]}")
+            raise WorkerError(f"env worker failed: {failed[0]}")
         return [result for _, result in replies]
 
     def _read(self, name: str) -> torch.Tensor:

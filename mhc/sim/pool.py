@@ -13,7 +13,7 @@ from dataclasses import fields
 import numpy as np
 
 from mhc.humanoid import spec
-from mhc.ipc import SharedArrays, spawn_worker, split_rows, stop_workers
+from mhc.ipc import SharedArrays, WorkerError, exchange, spawn_worker, split_rows, stop_workers
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state, pd_target_sources
 
 
@@ -111,11 +111,9 @@ class PhysicsPool:
         if self.world is not None:
             self.world = _serve(self.world, self.buffers, slice(None), commands[0])
             return
-        for conn, cmd in zip(self.conns, commands, strict=True):
-            conn.send(cmd)
-        failed = [e for e in (conn.recv() for conn in self.conns) if e is not None]
+        failed = [e for e in exchange(self.conns, self.procs, commands, "physics worker") if e is not None]
         if failed:
-            raise RuntimeError(f"physics worker failed: {failed[0]}")
+            raise WorkerError(f"physics worker failed: {failed[0]}")
 
     def reset(self, env_ids: np.ndarray, state: SimState) -> None:
         """Put envs env_ids (K,) in the states (K, ...); the pool's state then holds every env's state, the reset

@@ -1,7 +1,10 @@
 """ShardedVecEnv: whole envs in worker processes agree bit for bit with the same envs in this process, resume
-exactly from a state_dict, and report a worker's failure as one clear error."""
+exactly from a state_dict, and report a worker's failure, or its death, as one clear error."""
 
 from __future__ import annotations
+
+import os
+import signal
 
 import pytest
 import torch
@@ -10,6 +13,7 @@ from mhc.augment import MPlus, build_pairs
 from mhc.env.sharded import ShardedVecEnv
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
 from mhc.episodes import EpisodeSampler, shard_seeds
+from mhc.ipc import WorkerError
 
 CONFIG = EnvConfig(episode_length=120)
 
@@ -109,3 +113,23 @@ def test_a_failure_in_the_work_done_between_steps_comes_back_with_the_next_reply
         with pytest.raises(RuntimeError, match=r"env worker failed: OSError: frames 12\.\.28 unreadable"):
             for action in _actions(12, 2):
                 env.step(action)
+
+
+@pytest.mark.parametrize("kind", ["sharded", "physics workers"])
+def test_a_killed_worker_is_one_clear_error_naming_it(deepmimic_dataset, kind):
+    """A worker that dies (here SIGKILL, as the kernel's out-of-memory killer sends) is a WorkerError naming the
+    worker, its pid and how it ended, for either split over workers, not the pipe's BrokenPipeError or EOFError."""
+    if kind == "sharded":
+        env = ShardedVecEnv(2, _samplers(deepmimic_dataset, 2), CONFIG)
+        procs, role = env.procs, "env worker"
+    else:
+        env = HumanoidVecEnv(2, _samplers(deepmimic_dataset, 1)[0], CONFIG, workers=2)
+        procs, role = env.pool.procs, "physics worker"
+    with env:
+        env.reset()
+        env.step(torch.zeros(2, 28))
+        os.kill(procs[1].pid, signal.SIGKILL)
+        procs[1].join(timeout=10)
+        message = rf"^{role} 1 \(pid {procs[1].pid}\) was killed by SIGKILL \(out of memory\?\)$"
+        with pytest.raises(WorkerError, match=message):
+            env.step(torch.zeros(2, 28))

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import pytest
@@ -114,6 +116,46 @@ def test_a_diverged_run_stops_with_one_clear_line_and_saves_nothing(tmp_path):
                "and critic; no checkpoint was written")  # fmt: skip
     assert [line for line in result.stderr.splitlines() if line.startswith("mhc: error:")] == [stopped]
     assert not (run / "checkpoint.pt").exists()
+
+
+def _spawned_workers(pid: int) -> list[int]:
+    """The multiprocessing workers a process spawned (Linux /proc), not its resource tracker."""
+    workers = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            command = (stat.parent / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue  # a process that ended meanwhile
+        if parent == pid and b"spawn_main" in command:
+            workers.append(int(stat.parent.name))
+    return workers
+
+
+def test_a_killed_env_worker_stops_training_with_one_clear_line(tmp_path):
+    """A training run whose env worker dies (SIGKILL, as the out-of-memory killer sends) exits 3 with one line
+    naming the worker, and keeps its last checkpoint as it was, instead of a pipe error's traceback."""
+    run = tmp_path / "killed"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", "--config", SMOKE, "--out", str(run),
+                             "--set", "env.workers=2", "--max-samples", "1000000", "--checkpoint-every", "1"],
+                            env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    progress = run / "progress.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not progress.exists() or len(progress.read_text().splitlines()) < 3):
+        time.sleep(0.2)
+    workers = _spawned_workers(proc.pid)
+    assert len(workers) == 2, workers
+    os.kill(workers[1], signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 3
+    errors = [line for line in stderr.splitlines() if line.startswith("mhc: error:")]
+    assert len(errors) == 1 and "Traceback" not in stderr, stderr
+    assert re.fullmatch(r"mhc: error: training stopped in iteration \d+: env worker [01] \(pid \d+\) was killed by "
+                        rf"SIGKILL \(out of memory\?\); {re.escape(str(run / 'checkpoint.pt'))} is the last "
+                        r"checkpoint", errors[0]), errors[0]  # fmt: skip
+    kept = torch.load(run / "checkpoint.pt", weights_only=False)  # whole: the one written before the kill
+    assert kept["iteration"] >= 1 and kept["samples"] == kept["iteration"] * 32 * 16  # 32 envs, rollout 16
 
 
 def test_evaluate_and_play_on_the_smoke_checkpoint(tmp_path, smoke_run):
