@@ -26,12 +26,11 @@ def progress(total: int, desc: str, unit: str = "clip"):
 def note_first_compile() -> None:
     """One line on stderr where the env's numba loops (those imported so far) are not cached yet: their first use
     on a machine compiles them for ~35 s, with nothing on screen otherwise."""
-    from mhc.jit import uncached_kernels
+    from mhc.jit import first_compile_note
 
-    missing = uncached_kernels()
-    if missing:
-        print(f"mhc: note: compiling {len(missing)} numba kernels, once on this machine (~35 s; cached after)",
-              file=sys.stderr)  # fmt: skip
+    note = first_compile_note()
+    if note:
+        print(f"mhc: note: {note}", file=sys.stderr)
 
 
 def print_json(payload: dict) -> None:

@@ -62,7 +62,7 @@ class WorkerError(RuntimeError):
     """A worker that failed a command (its error, passed on) or died while its caller waited on it."""
 
 
-_GONE = (BrokenPipeError, ConnectionResetError, EOFError, OSError)
+_GONE = (EOFError, OSError)  # a closed pipe: EOFError on receive, BrokenPipeError (an OSError) on send
 
 
 def exchange(conns: list, procs: list, messages: list, role: str) -> list:

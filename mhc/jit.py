@@ -48,5 +48,12 @@ def uncached_kernels(kernels=None) -> list[str]:
     return missing
 
 
+def first_compile_note() -> str | None:
+    """What to say before the loops imported so far are first used, where some have no cached copy (None where
+    all have): the commands print it, the trainer logs it."""
+    missing = uncached_kernels()
+    return f"compiling {len(missing)} numba kernels, once on this machine (~35 s; cached after)" if missing else None
+
+
 # a body's joint in the loops' tables
 FIXED, BALL, HINGE = 0, 1, 2

@@ -26,7 +26,7 @@ from mhc.env.observations import POSE_SIZE
 from mhc.env.sharded import ShardedVecEnv
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler, load_fallen_bank, save_fallen_bank, shard_seeds
-from mhc.jit import uncached_kernels
+from mhc.jit import first_compile_note
 from mhc.masks import MaskSampler
 from mhc.rewards import compute_reward
 from mhc.train.amp import DemoWindows, PartDiscriminators, PoseFrames, ReplayBuffer, discriminator_loss, style_reward
@@ -125,9 +125,9 @@ class Trainer:
 
     def _build_env(self) -> None:
         c = self.config
-        missing = uncached_kernels()
-        if missing:  # numba compiles silently: say why the start takes ~35 s
-            self.log(f"compiling {len(missing)} numba kernels, once on this machine (~35 s; cached after)")
+        note = first_compile_note()
+        if note:  # numba compiles silently: say why the start takes ~35 s
+            self.log(note)
         fallen = self._fallen_bank() if c.env.p_fallen > 0 else None
         masks = MaskSampler(p_joint=c.env.p_joint_mask) if c.env.masks else MaskSampler({"full": 1.0}, p_joint=0.0)
         mplus = mplus_from_dataset(self.dataset, pairs="all" if c.data.mplus else 0)
