@@ -1,8 +1,10 @@
 """Env throughput vs the bare PyBullet loop, random actions, control steps/s per core.
 
 Two bare loops, each per control step stable PD + stepSimulation per substep and the raw state read (base pose
-and velocity, joint states, contacts) with no env logic, with PyBullet's own stable PD call per humanoid (the
-bare loop is PyBullet's limit; --bare-solver batched gives them the env's batched stable PD instead):
+and velocity, joint states, contacts) with no env logic, with PyBullet's own stable PD call per humanoid and
+its Python functions (the bare loop is PyBullet's limit as its Python API reaches it; --bare-solver batched gives
+them the env's batched stable PD instead; the env reads, sends torques and steps through PyBullet's C API,
+mhc.sim.bullet_api, where it is reachable):
 - replay (ReplayLoop, the reference for env / replay): the env's own PyBullet work replayed, its targets and its
   resets, recorded from an env of N stepping the same random actions, so its humanoids go through the env's
   physics states: upright starts, falls that end at their first touch of the ground;
@@ -117,7 +119,7 @@ class ReplayLoop:
             for _ in range(record_steps):
                 env.step(torch.rand(n, 28, generator=generator) * 2 - 1)
             env.close()
-            self.world = BulletWorld(n, config.physics)
+            self.world = BulletWorld(n, config.physics, c_api=False)
             self.world.restore_snapshot(snapshot)
         self.start = p.saveState(physicsClientId=self.world.client)
 
@@ -147,7 +149,7 @@ class BareLoop:
 
     def __init__(self, n: int, physics: PhysicsConfig, clients: int = 1):
         self.n = n
-        self.worlds = [BulletWorld(n // clients, physics) for _ in range(clients)]
+        self.worlds = [BulletWorld(n // clients, physics, c_api=False) for _ in range(clients)]
         state = empty_state(n // clients)
         state.root_pos[:, 2] = 0.9
         for world in self.worlds:

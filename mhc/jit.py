@@ -1,4 +1,4 @@
-"""What mhc's numba loops share (mhc.sim.dynamics, stable_pd and world; mhc.env.actions, step_kernel and
+"""What mhc's numba loops share (mhc.sim.dynamics, stable_pd, world and bullet_api; mhc.env.actions, step_kernel and
 observation_kernel): their decorators and the joint-kind codes of their tables.
 
 error_model numpy: a blown-up state gives NaN, not an exception (the env detects and resets it). cache: compiled
@@ -8,8 +8,8 @@ each array view they take costs two atomic reference counts (58 % of the stable 
 numba's cache is invalidated only by a change to the file a cached function is defined in, not by a change to a
 compiled function or a global it uses from another file (numba 0.68, the version here): after editing such a piece,
 delete the users' caches (`__pycache__/*.nbi`, `*.nbc`; `make clean` does). So each module's loops call only helpers
-of their own file (mhc.sim.stable_pd's call mhc.sim.dynamics' and are the one exception), and the codes below never
-change.
+of their own file, or name the modules whose loops they call (`compiled_after`: mhc.sim.stable_pd's, which call
+mhc.sim.dynamics' and mhc.sim.bullet_api's), and the codes below never change.
 
 A fresh machine compiles them all on first use (~35 s, silently: numba says nothing), so the commands that build
 an env say so first where `uncached_kernels` finds loops with no cached copy.
@@ -33,15 +33,41 @@ def compiled(function):
     return kernel
 
 
+def compiled_after(*modules):
+    """`compiled` for a loop that calls the loops of other modules: numba's cache would keep its copy after their
+    files change (see above), so a copy older than any of those files is dropped, and the loop compiled again."""
+
+    def decorate(function):
+        kernel = compiled(function)
+        index = _index_path(kernel)
+        newest = max(os.path.getmtime(m.__file__) for m in modules)
+        try:
+            if index is not None and newest > os.path.getmtime(index):
+                os.remove(index)
+        except OSError:  # no copy, another process (a worker starting beside it) dropped it, or a read-only cache
+            pass
+        return kernel
+
+    return decorate
+
+
+def _index_path(kernel) -> str | None:
+    """Where numba keeps the kernel's cache index, through its (private) cache object; None where that object is
+    laid out otherwise."""
+    try:
+        return kernel._cache._cache_file._index_path  # numba 0.5x-0.6x
+    except AttributeError:
+        return None
+
+
 def uncached_kernels(kernels=None) -> list[str]:
     """Names of the loops (of `kernels`, default every `compiled` one imported) that numba's cache holds no copy
     of, so that their first call compiles them. Best effort: it looks for each one's cache index file through
     numba's own (private) cache object, and finds none missing where that object is laid out otherwise."""
     missing = []
     for kernel in _KERNELS if kernels is None else kernels:
-        try:
-            index = kernel._cache._cache_file._index_path  # numba 0.5x-0.6x
-        except AttributeError:
+        index = _index_path(kernel)
+        if index is None:
             return []
         if not os.path.exists(index):
             missing.append(kernel.__name__)

@@ -33,10 +33,14 @@ class _Buffers(SharedArrays):
 
     def __init__(self, n: int, name: str | None = None):
         super().__init__(_buffer_shapes(n), name)
+        self._views: dict[tuple, SimState] = {}
 
     def state(self, prefix: str, rows: slice = slice(None)) -> SimState:
-        """The SimState views of `prefix` ("state" or "reset") over some rows."""
-        return SimState(*(self.arrays[f"{prefix}_{f.name}"][rows] for f in fields(SimState)))
+        """The SimState views of `prefix` ("state" or "reset") over some rows, made once (a step asks for them)."""
+        key = (prefix, rows.start, rows.stop, rows.step)
+        if key not in self._views:
+            self._views[key] = SimState(*(self.arrays[f"{prefix}_{f.name}"][rows] for f in fields(SimState)))
+        return self._views[key]
 
 
 def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> BulletWorld:

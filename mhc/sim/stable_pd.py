@@ -13,15 +13,20 @@ with q the generalised positions, v the velocities, M and C from mhc.sim.dynamic
     tau    = clip(kp e - kd (v + dt a), -effort, effort)     (the base's kp = kd = 0)
 
 PyBullet solves this inside each humanoid's setJointMotorControlMultiDofArray call, ~40-48 us a humanoid; here the
-whole batch is one numba loop (the solve included), and the torques go out as one TORQUE_CONTROL call a humanoid
-(~2.5 us). It needs the state before every substep: BulletWorld keeps the last read and re-reads what changed.
+whole batch is one numba loop (the solve included), and the torques go out as one TORQUE_CONTROL command a humanoid.
+It needs the state before every substep: BulletWorld keeps the last read and re-reads what changed. Through
+PyBullet's C API (mhc.sim.bullet_api) a control step's substeps, reads, torques, sends and steps, are one compiled
+call (`_substeps`); else the world makes PyBullet's Python calls around `BatchedStablePD.torques`.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pybullet as p
 
-from mhc.jit import compiled, compiled_inline
+from mhc.jit import compiled_after, compiled_inline
+from mhc.sim import bullet_api, dynamics
+from mhc.sim.bullet_api import read_states, send_torques, step
 from mhc.sim.dynamics import BALL, HINGE, BodyTree, Workspace, dynamics_into, fitted_inertia
 
 
@@ -82,7 +87,7 @@ def _tree_solve(a, before, b):
         b[i] /= a[i, i]
 
 
-@compiled
+@compiled_after(dynamics)
 def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, com_pos, com_rot, mass, owner, before,
                     inertia, kp, kd, effort, dt, base, positions, dof_vel, targets, torques,
                     com_r, com_p, jpos, link_r, s, h, rot, mass_c, vel, acc, force, tmp, f6):  # fmt: skip
@@ -115,6 +120,37 @@ def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, 
             torques[n, :] = 0.0
 
 
+@compiled_after(dynamics, bullet_api)
+def _substeps(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, rows, tree, inertia, kp, kd,
+              effort, dt, base, positions, dof_vel, targets, torques, torque_l1, workspace):  # fmt: skip
+    """`substeps` physics steps of every humanoid through PyBullet's C API (mhc.sim.bullet_api), each after stable
+    PD toward targets (N, W) computed and sent: the state read before it where it is stale (fresh (N,): which rows
+    of the raw state base, positions, dof_vel still hold PyBullet's; all are stale after a step). torque_l1 (N,):
+    each humanoid's |tau|_1, the mean over the substeps. rows: int64 scratch (N,). Returns 0, or 1 + the row of
+    a humanoid PyBullet gave no state of."""
+    n = bodies.shape[0]
+    torque_l1[:] = 0.0
+    for _ in range(substeps):
+        count = 0
+        for i in range(n):
+            if not fresh[i]:
+                rows[count] = i
+                count += 1
+        if count:
+            failed = read_states(fns, handle, bodies, rows[:count], q_cols, u_cols, base, positions, dof_vel, outs)
+            if failed:
+                return 1 + rows[failed - 1]
+        _stable_pd_many(*tree, inertia, kp, kd, effort, dt, base, positions, dof_vel, targets, torques, *workspace)
+        send_torques(fns, handle, bodies, u_cols, torque_mode, torques)
+        for i in range(n):
+            for k in range(torques.shape[1]):
+                torque_l1[i] += abs(torques[i, k])
+        step(fns, handle)
+        fresh[:] = False
+    torque_l1 /= substeps
+    return 0
+
+
 class BatchedStablePD:
     """Stable PD torques for every humanoid of a world from its raw state, as PyBullet's STABLE_PD_CONTROL would
     apply them. kp, kd, effort: per actuated DoF (28,)."""
@@ -134,3 +170,17 @@ class BatchedStablePD:
                         self.dt, base, positions, dof_vel, np.ascontiguousarray(targets, dtype=np.float64), out,
                         *self.workspace.arrays)  # fmt: skip
         return out
+
+    def substeps(self, calls, bodies: np.ndarray, q_cols: np.ndarray, u_cols: np.ndarray, scratch: tuple, raw: tuple,
+                 fresh: np.ndarray, targets: np.ndarray, torques: np.ndarray, torque_l1: np.ndarray,
+                 substeps: int) -> int:  # fmt: skip
+        """`substeps` physics steps through the C API `calls` (mhc.sim.bullet_api.BulletCalls) of a world's humanoids
+        (bodies; q_cols and u_cols: their joints' places in PyBullet's q and u; scratch: the world's int64 arrays for
+        the C calls' out-parameters (8,) and the stale rows (N,)), each after the torques toward flat targets (N, W)
+        sent, in one compiled call (`_substeps`): raw (base, positions, dof_vel) read again where not fresh, torques
+        (N, 28) and torque_l1 (N,) written. Returns `_substeps`' code."""
+        outs, rows = scratch
+        return _substeps(calls.functions, calls.handle, bodies, q_cols, u_cols, outs, p.TORQUE_CONTROL, substeps,
+                         fresh, rows, self.tree.arrays(), self.inertia, self.kp, self.kd, self.effort, self.dt, *raw,
+                         np.ascontiguousarray(targets, dtype=np.float64), torques, torque_l1,
+                         self.workspace.arrays)  # fmt: skip

@@ -5,7 +5,9 @@ every physics step (sent once, PyBullet drops it after the step and the humanoid
 for all humanoids at once from their state and sent as torques (mhc.sim.stable_pd), else PyBullet's
 STABLE_PD_CONTROL call per humanoid. The batched way keeps the world's last state read: whoever changes PyBullet's
 state past the world's own methods (p.restoreState, say) calls state_changed().
-All state goes in and out as numpy arrays (N, ...) so the env can batch the rest in torch.
+All state goes in and out as numpy arrays (N, ...) so the env can batch the rest in torch. Reads, torque sends and
+steps go through PyBullet's C API in one compiled call for all humanoids where it is reachable (mhc.sim.bullet_api:
+the same numbers, ~1.1-1.3x the env's steps/s), else through PyBullet's Python calls, one per humanoid.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from mhc.jit import BALL, HINGE, compiled, compiled_inline
 from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
+from mhc.sim import bullet_api
 from mhc.sim.humanoid import BulletHumanoid, hinge_angle
 from mhc.sim.stable_pd import BatchedStablePD
 
@@ -138,7 +141,9 @@ def empty_state(n: int) -> SimState:
 class BulletWorld:
     """N humanoids in one PyBullet DIRECT client."""
 
-    def __init__(self, num_humanoids: int, config: PhysicsConfig = PhysicsConfig()):
+    def __init__(self, num_humanoids: int, config: PhysicsConfig = PhysicsConfig(), c_api: bool = True):
+        """c_api: read, send torques and step through PyBullet's C API where it is reachable (mhc.sim.bullet_api;
+        the same numbers as its Python calls, faster), else through its Python calls."""
         self.config = config
         self.client = p.connect(p.DIRECT)
         c = self.client
@@ -177,6 +182,10 @@ class BulletWorld:
         self._raw = (np.zeros((n, 13)), np.zeros((n, self._position_width)), np.zeros((n, spec.NUM_DOFS)))
         self._raw_fresh = np.zeros(n, dtype=bool)
         self._torques = np.zeros((n, spec.NUM_DOFS))
+        self._calls = bullet_api.client_calls(c) if c_api else None
+        self._api_columns()
+        if self._calls is not None and not self._c_api_agrees():
+            self._calls = None
         # |tau|_1 of each humanoid over the last control step (the mean over its substeps), for the energy cost:
         # known under the batched stable PD (the torques it sends); NaN under PyBullet's own stable PD and the servo,
         # which report zero applied torque
@@ -271,7 +280,10 @@ class BulletWorld:
             self._step_simulation()
 
     def _step_simulation(self) -> None:
-        p.stepSimulation(physicsClientId=self.client)
+        if self._calls is not None:
+            bullet_api.step(self._calls.functions, self._calls.handle)
+        else:
+            p.stepSimulation(physicsClientId=self.client)
         self.state_changed()
 
     def state_changed(self) -> None:
@@ -281,7 +293,15 @@ class BulletWorld:
     def _step_batched_pd(self, flat: np.ndarray) -> None:
         """The substeps with stable PD computed for all humanoids at once (mhc.sim.stable_pd) from their state
         before each substep: the last read where it is still fresh (after a control step, the caller's read),
-        read again where not (after the first substep, all of them)."""
+        read again where not (after the first substep, all of them). Through the C API, all of it is one compiled
+        call."""
+        if self._calls is not None:
+            failed = self._batched_pd.substeps(self._calls, self._body_ids, self._q_cols, self._u_cols,
+                                               (self._outs, self._stale_rows), self._raw, self._raw_fresh, flat,
+                                               self._torques, self.torque_l1, self.config.substeps)  # fmt: skip
+            if failed:
+                raise self._no_state(failed - 1)
+            return
         total = np.zeros(len(self.humanoids))
         for _ in range(self.config.substeps):
             self._refresh_raw()
@@ -298,7 +318,11 @@ class BulletWorld:
             self._read_raw(stale)
 
     def _send_torques(self, torques: np.ndarray) -> None:
-        """Torques (N, 28) for the next substep, one TORQUE_CONTROL call a humanoid (~2.5 us each)."""
+        """Torques (N, 28) for the next substep, one TORQUE_CONTROL command a humanoid (a Python call: ~2.5 us)."""
+        if self._calls is not None:
+            bullet_api.send_torques(self._calls.functions, self._calls.handle, self._body_ids, self._u_cols,
+                                    p.TORQUE_CONTROL, torques)  # fmt: skip
+            return
         c = self.client
         for h, row in zip(self.humanoids, torques.tolist(), strict=True):
             p.setJointMotorControlMultiDofArray(h.id, self.joints, p.TORQUE_CONTROL, forces=self._cut_dofs(row),
@@ -384,16 +408,19 @@ class BulletWorld:
 
         The PyBullet calls fill flat lists; the conversions run once over the humanoids, in one compiled loop
         (as numpy operations they were ~0.08 ms a read at N = 16, ~0.12 at N = 64)."""
-        rows = np.arange(len(self.humanoids)) if indices is None else np.asarray(indices, dtype=np.int64)
+        rows = self._all_rows if indices is None else np.asarray(indices, dtype=np.int64)
         out = out or empty_state(len(self.humanoids))
-        base, positions, velocities = self._read_raw(rows)
-        _state_from_raw(rows, base, positions, velocities, self._base_com, self.offsets, self._joint_kinds,
-                        self._joint_columns, *out.arrays())  # fmt: skip
+        self._read_raw(rows, copies=False)
+        _state_from_raw(rows, *self._raw, self._base_com, self.offsets, self._joint_kinds, self._joint_columns,
+                        *out.arrays())  # fmt: skip
         return out
 
-    def _read_raw(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _read_raw(self, rows: np.ndarray, copies: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """PyBullet's state of humanoids `rows`: base (K, 13) (COM position, quaternion, COM linear and angular
-        velocity), joint positions (K, W) and DoF velocities (K, 28); kept as the last read of those rows."""
+        velocity), joint positions (K, W) and DoF velocities (K, 28); kept as the last read of those rows (in
+        self._raw, N rows: what is returned through the C API with copies=False)."""
+        if self._calls is not None:
+            return self._read_raw_c(rows, copies)
         c, humanoids, joint_ids = self.client, self.humanoids, self.joints
         base, joints = [], []  # flat Python lists, made arrays once: per-row array writes cost ~0.1 ms more a step
         for i in rows.tolist():
@@ -415,10 +442,63 @@ class BulletWorld:
         self._raw_fresh[rows] = True
         return base, positions, velocities
 
+    def _read_raw_c(self, rows: np.ndarray, copies: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """_read_raw through the C API: one actual-state request a humanoid, in one compiled loop."""
+        failed = bullet_api.read_states(self._calls.functions, self._calls.handle, self._body_ids, rows,
+                                        self._q_cols, self._u_cols, *self._raw, self._outs)  # fmt: skip
+        if failed:
+            raise self._no_state(rows[failed - 1])
+        self._raw_fresh[rows] = True
+        return tuple(kept[rows] for kept in self._raw) if copies else self._raw
+
+    def _c_api_agrees(self) -> bool:
+        """Whether the C API reads humanoid 0 as PyBullet's Python calls do: a check of the handle and of the state
+        layout the loops assume (q: the base's 7, then each joint's; u: the base's 6, then each joint's)."""
+        rows = np.zeros(1, dtype=np.int64)
+        try:
+            ours = self._read_raw_c(rows)
+        except RuntimeError:
+            return False
+        calls, self._calls = self._calls, None
+        theirs = self._read_raw(rows)
+        self._calls = calls
+        return all(np.array_equal(a, b) for a, b in zip(ours, theirs, strict=True))
+
+    def _no_state(self, row: int) -> RuntimeError:
+        return RuntimeError(f"PyBullet gave no state of humanoid {row} (body {self._body_ids[row]})")
+
+    def _api_columns(self) -> None:
+        """Where each joint's positions and velocities sit in PyBullet's generalised q and u (the base first:
+        7 and 6), for the C API's reads and sends."""
+        first, c = self.humanoids[0], self.client
+        q_cols, u_cols = [], []
+        for joint, (a, b), (d, e) in zip(self.joints, self._target_slices, self._velocity_slices, strict=True):
+            info = p.getJointInfo(first.id, joint, physicsClientId=c)
+            q_cols += range(info[3], info[3] + b - a)
+            u_cols += range(info[4], info[4] + e - d)
+        self._q_cols, self._u_cols = np.array(q_cols, dtype=np.int64), np.array(u_cols, dtype=np.int64)
+        self._body_ids = np.array([h.id for h in self.humanoids], dtype=np.int64)
+        self._all_rows = np.arange(len(self.humanoids))  # read_state's rows by default (the kernels only read them)
+        # the C calls' scratch: out-parameters, the stale rows of a substep, a contact request's answer
+        self._outs, self._stale_rows = np.zeros(8, dtype=np.int64), np.zeros(len(self.humanoids), dtype=np.int64)
+        self._contact_info = np.zeros(2, dtype=np.int64)
+        # ground_contacts' tables: a body id's row (-1: the plane's, none), a link's body (at link + 1)
+        self._row_of_id = np.full(int(self._body_ids.max()) + 1, -1, dtype=np.int64)
+        self._row_of_id[self._body_ids] = np.arange(len(self._body_ids))
+        links = first.body_of_link
+        self._body_of_link = np.array([0] + [links.get(j, 0) for j in range(max(links) + 1)], dtype=np.int64)
+
     def ground_contacts(self, out: np.ndarray | None = None) -> np.ndarray:
         """(N, J) bool: which bodies touch the ground plane, written into `out` when given."""
         out = np.zeros((len(self.humanoids), spec.NUM_BODIES), dtype=bool) if out is None else out
         out[:] = False
+        if self._calls is not None and self._calls.contacts is not None:
+            size, done = self._calls.contacts
+            count = bullet_api.ground_contacts(self._calls.functions, self._calls.handle, self.plane, done, size,
+                                               self._row_of_id, self._body_of_link, self._contact_info, out)  # fmt: skip
+            if count < 0:
+                raise RuntimeError("PyBullet did not answer the request for the ground's contacts")
+            return out
         row_of, body_of_link = self._row_of_body, self.humanoids[0].body_of_link  # one model for all humanoids
         # one call for every contact of the plane (PyBullet reports the asked-for body as A): ~40 us at N = 16
         # against ~60 for a call per humanoid
@@ -441,6 +521,7 @@ class BulletWorld:
 
     def close(self) -> None:
         """Disconnect the client."""
+        self._calls = None  # its handle dies with the client
         p.disconnect(self.client)
 
 
@@ -455,32 +536,33 @@ def _com_offset(x, y, z, w, com):
 @compiled
 def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, columns, root_pos, root_quat, lin_vel,
                     ang_vel, joint_quat, dof_vel):  # fmt: skip
-    """BulletWorld.read_state's conversions of raw reads (K rows) into the state arrays at rows: the base is at the
-    pelvis COM (com, in the pelvis frame), the state's root at the pelvis frame; a ball joint's quaternion as it
-    is (kinds BALL), a hinge's angle about +y as a quaternion (kinds HINGE); other bodies' rotations untouched."""
+    """BulletWorld.read_state's conversions of the kept raw reads (N rows) at rows into the state arrays at rows:
+    the base is at the pelvis COM (com, in the pelvis frame), the state's root at the pelvis frame; a ball joint's
+    quaternion as it is (kinds BALL), a hinge's angle about +y as a quaternion (kinds HINGE); other bodies'
+    rotations untouched."""
     for k in range(rows.shape[0]):
         i = rows[k]
-        x, y, z, w = base[k, 3], base[k, 4], base[k, 5], base[k, 6]
+        x, y, z, w = base[i, 3], base[i, 4], base[i, 5], base[i, 6]
         cx, cy, cz = _com_offset(x, y, z, w, com)
-        ox, oy, oz = base[k, 10], base[k, 11], base[k, 12]
-        root_pos[i, 0] = base[k, 0] - cx - offsets[i, 0]
-        root_pos[i, 1] = base[k, 1] - cy - offsets[i, 1]
-        root_pos[i, 2] = base[k, 2] - cz - offsets[i, 2]
+        ox, oy, oz = base[i, 10], base[i, 11], base[i, 12]
+        root_pos[i, 0] = base[i, 0] - cx - offsets[i, 0]
+        root_pos[i, 1] = base[i, 1] - cy - offsets[i, 1]
+        root_pos[i, 2] = base[i, 2] - cz - offsets[i, 2]
         root_quat[i, 0], root_quat[i, 1], root_quat[i, 2], root_quat[i, 3] = x, y, z, w
         ang_vel[i, 0], ang_vel[i, 1], ang_vel[i, 2] = ox, oy, oz
         # the pelvis frame's velocity: the COM's minus omega x c
-        lin_vel[i, 0] = base[k, 7] - (oy * cz - oz * cy)
-        lin_vel[i, 1] = base[k, 8] - (oz * cx - ox * cz)
-        lin_vel[i, 2] = base[k, 9] - (ox * cy - oy * cx)
+        lin_vel[i, 0] = base[i, 7] - (oy * cz - oz * cy)
+        lin_vel[i, 1] = base[i, 8] - (oz * cx - ox * cz)
+        lin_vel[i, 2] = base[i, 9] - (ox * cy - oy * cx)
         for d in range(velocities.shape[1]):
-            dof_vel[i, d] = velocities[k, d]
+            dof_vel[i, d] = velocities[i, d]
         for b in range(kinds.shape[0]):
             c = columns[b]
             if kinds[b] == BALL:
                 for m in range(4):
-                    joint_quat[i, b, m] = positions[k, c + m]
+                    joint_quat[i, b, m] = positions[i, c + m]
             elif kinds[b] == HINGE:
-                half = positions[k, c] / 2.0
+                half = positions[i, c] / 2.0
                 joint_quat[i, b, 0], joint_quat[i, b, 1], joint_quat[i, b, 2], joint_quat[i, b, 3] = (
                     0.0, np.sin(half), 0.0, np.cos(half))  # fmt: skip
 
