@@ -1,7 +1,7 @@
 """Describe the humanoid, the frame layout, or a prepared dataset. Never fails on a good install.
 
 examples:
-  mhc info                      # humanoid, DoF, layout, model paths
+  mhc info                      # humanoid, DoF, layout, model paths, how PyBullet is called
   mhc info out/deepmimic.npz    # clips of a dataset
   mhc info --json
 """
@@ -13,6 +13,7 @@ from mhc.dataset import load_dataset
 from mhc.humanoid import spec
 from mhc.humanoid.urdf import kinematic_urdf_path, sim_urdf_path
 from mhc.layout import LAYOUT
+from mhc.sim import bullet_api
 
 
 def add_parser(subparsers) -> None:
@@ -38,6 +39,7 @@ def run(args) -> int:
             "bodies": list(spec.BODY_NAMES), "dofs": list(spec.dof_names()), "mass_kg": round(spec.total_mass(), 2),
             "layout": LAYOUT.describe(), "frame_size": LAYOUT.size,
             "kinematic_urdf": str(kinematic_urdf_path()), "sim_urdf": str(sim_urdf_path()),
+            "bullet_calls": "c_api" if bullet_api.reachable() else "python",
         }  # fmt: skip
     if args.json:
         print_json(info)
@@ -53,4 +55,8 @@ def run(args) -> int:
             + ", ".join(f"{c['name']}{tuple(c['shape'])}" for c in info["layout"])
         )
         print(f"kinematic URDF: {info['kinematic_urdf']}\nsimulation URDF: {info['sim_urdf']}")
+        calls = {"c_api": "its C API, from compiled loops (mhc.sim.bullet_api)",
+                 "python": f"its Python functions (the C API is not reachable here, or {bullet_api.CALLS_VARIABLE}"
+                           f"=python)"}[info["bullet_calls"]]  # fmt: skip
+        print(f"PyBullet is called through {calls}")
     return EXIT_OK

@@ -52,6 +52,15 @@ def test_prepare_embedded_dataset_and_render(tmp_path):
     assert [c["name"] for c in info["clips"]][-1] == "humanoid3d_walk"
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the C API is reached through ELF symbols")
+def test_info_says_how_pybullet_is_called():
+    assert json.loads(mhc("info", "--json").stdout)["bullet_calls"] == "c_api"
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MHC_BULLET_CALLS": "python"}
+    result = subprocess.run([sys.executable, "-m", "cli.main", "info"], capture_output=True, text=True, env=env,
+                            cwd=REPO, check=True)  # fmt: skip
+    assert "PyBullet is called through its Python functions" in result.stdout
+
+
 def test_bad_input_exits_non_zero_with_one_line_and_no_output(tmp_path):
     bad = tmp_path / "broken.bvh"
     bad.write_text("HIERARCHY\nROOT Hips\n{\n")
