@@ -83,6 +83,20 @@ def exchange(conns: list, procs: list, messages: list, role: str) -> list:
     return replies
 
 
+def first_start_failure(conns: list, procs: list, role: str) -> str | None:
+    """Wait for every worker's start-up report (None once it is ready, else its error); returns the first failure,
+    a worker gone before it reported described by how it ended, or None when all started."""
+    failures = []
+    for k, conn in enumerate(conns):
+        try:
+            report = conn.recv()
+        except _GONE:
+            report = f"{_gone(role, k, procs[k])} before it was ready"
+        if report is not None:
+            failures.append(report)
+    return failures[0] if failures else None
+
+
 def _gone(role: str, k: int, proc) -> str:
     """How worker k's process ended, in words."""
     proc.join(timeout=1)

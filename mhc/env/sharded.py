@@ -18,7 +18,16 @@ import torch
 
 from mhc.env.actions import checked_actions
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
-from mhc.ipc import SharedArrays, WorkerError, exchange, receive, spawn_worker, split_rows, stop_workers
+from mhc.ipc import (
+    SharedArrays,
+    WorkerError,
+    exchange,
+    first_start_failure,
+    receive,
+    spawn_worker,
+    split_rows,
+    stop_workers,
+)
 
 
 def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -110,17 +119,10 @@ class ShardedVecEnv:
                                       config)  # fmt: skip
             self.procs.append(proc)
             self.conns.append(conn)
-        failed = [e for e in (self._started(conn) for conn in self.conns) if e is not None]
-        if failed:
+        failure = first_start_failure(self.conns, self.procs, "env worker")
+        if failure is not None:
             self.close()
-            raise WorkerError(f"env worker failed to start: {failed[0]}")
-
-    @staticmethod
-    def _started(conn) -> str | None:
-        try:
-            return conn.recv()
-        except EOFError:
-            return "the worker process exited before its env was built"
+            raise WorkerError(f"env worker failed to start: {failure}")
 
     @property
     def blowups(self) -> int:

@@ -4,6 +4,7 @@ exactly from a state_dict, and report a worker's failure, or its death, as one c
 from __future__ import annotations
 
 import os
+import re
 import signal
 
 import pytest
@@ -113,6 +114,23 @@ def test_a_failure_in_the_work_done_between_steps_comes_back_with_the_next_reply
         with pytest.raises(RuntimeError, match=r"env worker failed: OSError: frames 12\.\.28 unreadable"):
             for action in _actions(12, 2):
                 env.step(action)
+
+
+class _ExitsWhenLoaded:
+    """An episode source whose unpickling in the worker ends the worker's process (exit code 7), as a crash in C
+    while the worker builds its env would."""
+
+    def __reduce__(self):
+        return os._exit, (7,)
+
+
+def test_a_worker_that_dies_while_building_its_env_is_named_with_how_it_ended(deepmimic_dataset):
+    sources = [_samplers(deepmimic_dataset, 1)[0], _ExitsWhenLoaded()]
+    with pytest.raises(WorkerError) as caught:
+        ShardedVecEnv(2, sources, CONFIG)
+    message = str(caught.value)
+    assert re.fullmatch(r"env worker failed to start: env worker 1 \(pid \d+\) exited with code 7 before it was "
+                        r"ready", message), message  # fmt: skip
 
 
 @pytest.mark.parametrize("kind", ["sharded", "physics workers"])
