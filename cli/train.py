@@ -117,6 +117,7 @@ def run(args) -> int:
         "out": args.out, "iterations": trainer.iteration, "samples": trainer.samples,
         "seconds": time.perf_counter() - start, "stopped_by": signal.Signals(stopped["signal"]).name if stopped else None,
         "last": last, "config": config_to_dict(trainer.config),
+        "bf16_used": {"ppo": trainer.ppo_bf16, "amp": trainer.amp_bf16},  # the config asks; the device may not have it
     }  # fmt: skip
     if args.json:
         print_json(summary)

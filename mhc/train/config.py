@@ -78,7 +78,8 @@ class ModelConfig:
 @dataclass
 class PPOConfig:
     """rollout: control steps per env per iteration; bf16: run the update's forward and backward passes in
-    bfloat16 autocast (2.7x faster at batch 1,024 on this CPU's AMX unit), with the ratio's baseline
+    bfloat16 autocast where the learner's device computes bfloat16 natively (2.7x faster at batch 1,024 on an
+    AMX unit; elsewhere float32, see run.slow_bf16), with the ratio's baseline
     log-probabilities recomputed in bf16 first (mhc.train.ppo.behaviour_log_probs), and act in the rollout with a
     bf16 copy of the controller (mhc.train.networks.ActingController: the rollout 12-13 % faster)."""
 
@@ -101,7 +102,7 @@ class AMPConfig:
     per side per discriminator step; steps: discriminator steps per iteration; clamp_reward: floor the total
     reward at 0, as a negative step reward with early termination teaches the controller to fall sooner;
     energy_weight: scales the energy cost c (1 = the paper's 0.01 |Δa| + 0.0002 |τ|); bf16: score and train
-    the discriminators in bfloat16 autocast."""
+    the discriminators in bfloat16 autocast (where native, as ppo.bf16)."""
 
     window: int = 10
     lr: float = 1e-5
@@ -123,7 +124,9 @@ class RunConfig:
     """Stopping (max_samples, max_time seconds; 0 = no limit), checkpoint period in iterations, threads (0 =
     torch's default), rollout_threads (torch threads for the rollout's forward passes, 0 = threads: on 2 cores
     one thread was 7 % faster end to end, as a second one competes with the env workers), device ("cpu",
-    "cuda" or "auto")."""
+    "cuda" or "auto"), slow_bf16 (run ppo.bf16 and amp.bf16 even where the learner's device has no native
+    bfloat16, mhc.train.networks.native_bf16: emulated, a layer's forward and backward took 30x float32's on an
+    AVX2-only CPU; off, such a run trains in float32 and logs so)."""
 
     max_samples: int = 0
     max_time: float = 0.0
@@ -131,6 +134,7 @@ class RunConfig:
     threads: int = 0
     rollout_threads: int = 1
     device: str = "cpu"
+    slow_bf16: bool = False
 
 
 @dataclass

@@ -8,8 +8,11 @@ maps both to 28 action means; the action std is fixed (not learned). The critic 
 from __future__ import annotations
 
 import copy
+import functools
 import itertools
 import math
+import platform
+import time
 
 import torch
 from torch import nn
@@ -49,6 +52,36 @@ class RunningNorm(nn.Module):
         shift = -self.mean * scale
         # one fused multiply-add and an in-place clamp: 2.4x faster than subtract, divide, clamp on a rollout
         return torch.addcmul(shift.to(x.dtype), x, scale.to(x.dtype)).clamp_(-self.clip, self.clip)
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether `device` computes bfloat16 matmuls natively: a CUDA device that supports them; an x86 CPU with AMX
+    or AVX512-BF16 (elsewhere torch emulates them: a 1,024 x 512 layer's forward and backward at batch 1,024 took
+    1,452 ms against 48 in float32 on an AVX2-only EPYC); another CPU where a bfloat16 matmul is faster than a
+    float32 one, timed once."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return True
+    checks = [getattr(torch.cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    if platform.machine().lower() in ("x86_64", "amd64") and all(checks):
+        return any(check() for check in checks)
+    return _bf16_matmul_faster()
+
+
+@functools.cache
+def _bf16_matmul_faster() -> bool:
+    x = torch.randn(512, 512)
+    seconds = {}
+    for dtype in (torch.float32, torch.bfloat16):
+        a = x.to(dtype)
+        times = []
+        for _ in range(4):
+            start = time.perf_counter()
+            a @ a
+            times.append(time.perf_counter() - start)
+        seconds[dtype] = min(times[1:])  # the first one warms up
+    return seconds[torch.bfloat16] < seconds[torch.float32]
 
 
 def bf16_autocast(device: torch.device, enabled: bool) -> torch.autocast:

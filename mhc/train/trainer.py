@@ -33,7 +33,7 @@ from mhc.train.amp import DemoWindows, PartDiscriminators, PoseFrames, ReplayBuf
 from mhc.train.checkpoint import load_checkpoint, save_checkpoint
 from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
 from mhc.train.logger import TrainLogger
-from mhc.train.networks import ActingController, Critic, RunningNorm, bf16_autocast, build_controller
+from mhc.train.networks import ActingController, Critic, RunningNorm, bf16_autocast, build_controller, native_bf16
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 CHECKPOINT = "checkpoint.pt"
@@ -98,7 +98,8 @@ class Trainer:
         self.device = _pick_device(config.run.device)
         models = build_models(config, self.env.observation_size)
         self.controller, self.critic, self.obs_norm, self.disc = (m.to(self.device) for m in models)
-        self.acting = ActingController(self.controller, config.ppo.bf16)  # the rollout's forward passes
+        self.ppo_bf16, self.amp_bf16 = _bf16_switches(config, self.device, self.log)
+        self.acting = ActingController(self.controller, self.ppo_bf16)  # the rollout's forward passes
         self.disc_norm = RunningNorm(POSE_SIZE).to(self.device)
         self.demo = DemoWindows(self.dataset, config.amp.window)
         self.disc_norm.update(self.demo.features)  # fixed statistics of the dataset's poses
@@ -196,7 +197,7 @@ class Trainer:
         last_value = self._values(rollout, normed, timeouts)
         advantages, returns = compute_gae(rollout, last_value, c.ppo.gamma, c.ppo.lam)
         ppo_stats = ppo_update(self.controller, self.critic, normed, self.optimizer, rollout, advantages,
-                               returns, c.ppo, self.generator, autocast=c.ppo.bf16)  # fmt: skip
+                               returns, c.ppo, self.generator, autocast=self.ppo_bf16)  # fmt: skip
         self._require_finite_weights()
         self.acting.sync()
         self.obs_norm.update(rollout.obs[rollout.weight > 0])
@@ -268,7 +269,7 @@ class Trainer:
         change during a rollout, so these are the values the rollout's steps saw."""
         c = self.config.ppo
         last = self.obs_norm(torch.cat((*(final for _, _, final in timeouts), self.obs)).to(self.device))
-        with bf16_autocast(self.device, c.bf16):
+        with bf16_autocast(self.device, self.ppo_bf16):
             values = torch.cat([self.critic(x).float().cpu() for x in (*normed.split(c.minibatch), last)])
         steps = rollout.values.numel()
         rollout.values[:] = values[:steps].reshape(rollout.values.shape)
@@ -321,7 +322,7 @@ class Trainer:
         return style, stats
 
     def _disc_autocast(self) -> torch.autocast:
-        return bf16_autocast(self.device, self.config.amp.bf16)
+        return bf16_autocast(self.device, self.amp_bf16)
 
     # -- checkpoints ----------------------------------------------------------------------------------------
 
@@ -423,6 +424,18 @@ def _pick_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise ValueError("run.device is cuda, but torch sees no CUDA device")
     return torch.device(name)
+
+
+def _bf16_switches(config: TrainConfig, device: torch.device, log) -> tuple[bool, bool]:
+    """ppo.bf16 and amp.bf16 as this run uses them: off, with one logged line, where the learner's device has no
+    native bfloat16 (emulated, it is many times slower than float32) unless run.slow_bf16."""
+    wanted = [name for name, on in (("ppo.bf16", config.ppo.bf16), ("amp.bf16", config.amp.bf16)) if on]
+    if not wanted or config.run.slow_bf16 or native_bf16(device):
+        return config.ppo.bf16, config.amp.bf16
+    log(f"{' and '.join(wanted)}: the learner's {device.type} has no native bfloat16 (an x86 CPU needs AMX or "
+        f"AVX512-BF16; emulated it ran ~30x slower than float32), so this run trains in float32 "
+        f"(run.slow_bf16=true keeps bfloat16)")  # fmt: skip
+    return False, False
 
 
 def _merge_for_resume(saved: TrainConfig, given: TrainConfig, where: Path) -> TrainConfig:

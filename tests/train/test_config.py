@@ -66,6 +66,30 @@ def test_the_configured_physics_reaches_the_env_and_goes_with_the_checkpoint(tmp
     assert (physics.actuator, physics.solver_iterations) == ("servo", 12)
 
 
+@pytest.mark.parametrize("slow_bf16", [False, True])
+def test_bf16_runs_only_where_the_learner_computes_it_natively_unless_asked(tmp_path, slow_bf16):
+    """ppo.bf16 and amp.bf16 on a CPU without native bfloat16 (emulated, many times slower than float32) train
+    in float32 and say so in one logged line; run.slow_bf16 keeps them. Either way on any machine: the branch
+    taken follows native_bf16."""
+    from mhc.train.networks import native_bf16
+    from mhc.train.trainer import Trainer
+
+    overrides = {"env.p_fallen": 0.0, "env.envs_per_worker": 2, "ppo.bf16": True, "amp.bf16": True,
+                 "run.slow_bf16": slow_bf16}  # fmt: skip
+    messages = []
+    trainer = Trainer(load_config(REPO / "configs" / "smoke.yaml", overrides), tmp_path, log=messages.append,
+                      tensorboard=False)  # fmt: skip
+    try:
+        on = slow_bf16 or native_bf16(torch.device("cpu"))
+        assert (trainer.ppo_bf16, trainer.amp_bf16) == (on, on)
+        assert (trainer.acting.bf16_copy is not None) == on
+        notes = [m for m in messages if "trains in float32" in m]
+        assert len(notes) == (0 if on else 1)
+        assert not notes or notes[0].startswith("ppo.bf16 and amp.bf16: the learner's cpu has no native bfloat16")
+    finally:
+        trainer.close()
+
+
 def test_training_with_two_env_workers_resumes_bit_for_bit(tmp_path):
     """With workers > 1 the trainer's env is a ShardedVecEnv: each worker's env buffers, sampler and physics go
     into the checkpoint and come back in its own process. With bf16 the rollout acts with a bf16 copy of the
@@ -74,7 +98,7 @@ def test_training_with_two_env_workers_resumes_bit_for_bit(tmp_path):
     from mhc.train.trainer import Trainer
 
     overrides = {"env.workers": 2, "env.envs_per_worker": 4, "env.p_fallen": 0.0, "ppo.minibatch": 64,
-                 "ppo.bf16": True}
+                 "ppo.bf16": True, "run.slow_bf16": True}  # bf16 on any CPU: the copy is what is tested
     config = load_config(REPO / "configs" / "smoke.yaml", overrides)
     straight = Trainer(config, tmp_path, tensorboard=False)
     try:

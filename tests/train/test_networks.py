@@ -199,3 +199,18 @@ def test_fused_adam_steps_as_torch_adam_and_stays_fused_when_it_loads_an_unfused
     load_optimizer(fused, plain.state_dict())  # an unfused checkpoint: its moments, this optimizer's kernel
     assert bool(fused.param_groups[0]["fused"]) == has_fused
     assert torch.equal(fused.state[fused_params[0]]["exp_avg"], plain.state[plain_params[0]]["exp_avg"])
+
+
+def test_native_bf16_follows_the_cpus_bf16_units_on_x86():
+    """On an x86 CPU bfloat16 is native with AMX or AVX512-BF16 only (torch emulates it elsewhere); other CPUs
+    are timed (a bool either way)."""
+    import platform
+
+    from mhc.train.networks import native_bf16
+
+    cpu = torch.device("cpu")
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        expected = torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+        assert native_bf16(cpu) is expected
+    else:
+        assert isinstance(native_bf16(cpu), bool)

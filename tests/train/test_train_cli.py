@@ -31,6 +31,7 @@ def smoke_run(tmp_path_factory):
 def test_smoke_training_writes_checkpoint_config_logs_and_plots(smoke_run):
     run, summary = smoke_run
     assert summary["samples"] >= 2048 and summary["stopped_by"] is None
+    assert summary["bf16_used"] == {"ppo": False, "amp": False}  # smoke.yaml trains in fp32
     for name in ("checkpoint.pt", "config.yaml", "progress.csv", "fallen.npz"):
         assert (run / name).is_file(), name
     assert any((run / "tb").iterdir())
