@@ -144,11 +144,19 @@ def observe(frames: torch.Tensor, look: torch.Tensor, t: torch.Tensor, horizon: 
         raise ValueError(f"observe: frames {tuple(frames.shape)}{which}, look {tuple(look.shape)}, t "
                          f"{tuple(t.shape)} and out {tuple(out.shape)} do not fit {n} envs' look blocks and a "
                          f"lookahead of {horizon}")  # fmt: skip
-    bad = _observe(frames.contiguous().numpy(), look.numpy(), rows, t.numpy(), horizon, *_ARRAYS, out.numpy())
+    observe_of_arrays(frames.contiguous().numpy(), look.numpy(), rows, t.numpy(), horizon, out.numpy())
+    return out
+
+
+def observe_of_arrays(frames: np.ndarray, look: np.ndarray, rows: np.ndarray, t: np.ndarray, horizon: int,
+                      out: np.ndarray) -> None:  # fmt: skip
+    """observe of numpy arrays, into out, with no checks of their shapes: the env's step passes its own buffers
+    (of sizes fixed when it was built) and the frames it just computed. A lookahead past the look blocks is still
+    a ValueError."""
+    bad = _observe(frames, look, rows, t, horizon, *_ARRAYS, out)
     if bad >= 0:
         i = int(rows[bad])
         raise ValueError(f"observe: env {i} at t = {int(t[i])} looks past its {look.shape[1]} directive frames")
-    return out
 
 
 def _look_tables() -> tuple[np.ndarray, ...]:

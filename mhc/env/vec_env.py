@@ -188,6 +188,7 @@ class HumanoidVecEnv:
         # reads them (converted every step they were ~15 us of its ~70 at N = 16), and episode starts and top-ups
         # write rows through them (a numpy row write costs ~1 us, a torch index_put ~5-8)
         self._views = BufferViews(*(getattr(self, name).numpy() for name in BufferViews._fields))
+        self._all_rows = np.arange(num_envs)
 
     @staticmethod
     def observation_size_for(config: EnvConfig) -> int:
@@ -354,11 +355,16 @@ class HumanoidVecEnv:
         if pool.reports_torques:
             torque = pool.torque_l1
         else:
-            torque = self.torque(target_quat, *(torch.from_numpy(x).float() for x in state[4:]))
+            torque = self.torque(target_quat, *(torch.from_numpy(x).float() for x in state[4:])).numpy()
         views = self._views
-        out = step_kernel.after_physics(state, pool.contacts, views.directive, views.mask, views.t, action,
-                                        self.prev_action, views.terminate_on_fall, torque)  # fmt: skip
-        out["obs"] = observation_kernel.observe(out["frames"], self.look, self.t, self.config.horizon)
+        # the kernels' unchecked entries: every array here is one of this env's, of the sizes it was built with
+        out = step_kernel.after_physics_of_arrays((*state, pool.contacts, views.directive, views.mask, views.t,
+                                                   action.numpy(), self.prev_action.numpy(), views.terminate_on_fall,
+                                                   torque))  # fmt: skip
+        obs = np.empty((self.num_envs, self.observation_size), np.float32)
+        observation_kernel.observe_of_arrays(out["frames"].numpy(), views.look, self._all_rows, views.t,
+                                             self.config.horizon, obs)  # fmt: skip
+        out["obs"] = torch.from_numpy(obs)
         return out
 
     def _require_started(self) -> None:
