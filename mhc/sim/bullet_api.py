@@ -192,21 +192,29 @@ class BulletCalls:
 def client_calls(client: int) -> BulletCalls | None:
     """The C API of pybullet client `client`, or None where it cannot be reached (see the module docstring) or
     MHC_BULLET_CALLS is "python"."""
+    handle = _checked_handle(client)
+    return None if handle is None else BulletCalls(handle, _addresses(_library()[0]), _contact_records())
+
+
+def reachable() -> bool:
+    """Whether this process reaches PyBullet's C API (a scratch client's; MHC_BULLET_CALLS honoured), for reports;
+    without measuring the contact records, which a report does not need (~25 ms)."""
+    client = p.connect(p.DIRECT)
+    try:
+        return _checked_handle(client) is not None
+    finally:
+        p.disconnect(client)
+
+
+def _checked_handle(client: int) -> int | None:
+    """Client `client`'s handle where the C API is to be used: MHC_BULLET_CALLS is not "python", the table is found
+    and the handle's client holds the bodies PyBullet's client of that id holds."""
     if os.environ.get(CALLS_VARIABLE, "").lower() == "python":
         return None
     handle = _handle(client)  # None where the library or its table is not found
     if handle is None or _library()[0].b3GetNumBodies(handle) != p.getNumBodies(physicsClientId=client):
         return None
-    return BulletCalls(handle, _addresses(_library()[0]), _contact_records())
-
-
-def reachable() -> bool:
-    """Whether this process reaches PyBullet's C API (a scratch client's; MHC_BULLET_CALLS honoured), for reports."""
-    client = p.connect(p.DIRECT)
-    try:
-        return client_calls(client) is not None
-    finally:
-        p.disconnect(client)
+    return handle
 
 
 def _handle(client: int) -> int | None:

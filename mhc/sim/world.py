@@ -164,7 +164,8 @@ class BulletWorld:
         self._gains()
         self._state_columns()
         self._base_com = np.asarray(self.humanoids[0].base_com, dtype=np.float64)
-        self._row_of_body = {h.id: i for i, h in enumerate(self.humanoids)}
+        self._row_of_body = {h.id: i for i, h in enumerate(self.humanoids)}  # the Python contacts' table (a dict
+        # lookup a contact); the compiled ones read the array _row_of_id
         # Stable PD reads targetVelocities; left out, PyBullet does not treat them as zero (measured: the
         # hanging humanoid swings ~0.9 rad off its targets even at 240 Hz).
         self.zero_velocity = [[0.0] * len(f) for f in self.max_force]
