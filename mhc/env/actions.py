@@ -26,13 +26,34 @@ def checked_actions(action, num_envs: int) -> torch.Tensor:
     """Actions (num_envs, 28) as a detached float32 tensor. Any other shape is a ValueError (a single (28,) row
     would broadcast to every env), and so are non-finite values, naming the envs: a NaN action reaches PyBullet's
     targets and, through the energy cost, the rewards of that step and the next."""
+    action = _action_tensor(action, num_envs)
+    if not np.isfinite(action.numpy()).all():  # numpy's check: ~2 us against torch's ~8
+        raise _not_finite(action.numpy())
+    return action
+
+
+def action_array(action, num_envs: int) -> np.ndarray:
+    """checked_actions for the compiled env, as a C-contiguous float32 array, with the finiteness left to its
+    action loop (ActionMap.to_pd_targets_compiled checks it, with the same error). A contiguous float32 CPU tensor
+    (a policy's output) is viewed, not converted: after the physics has evicted torch's code from the caches each
+    torch call of the conversion cost ~5 us at N = 1."""
+    usable = (isinstance(action, torch.Tensor) and action.dtype == torch.float32 and action.device.type == "cpu"
+              and not action.requires_grad and action.is_contiguous())  # fmt: skip
+    if usable and action.shape == (num_envs, spec.NUM_DOFS):
+        return action.numpy()
+    return _action_tensor(action, num_envs).contiguous().numpy()
+
+
+def _action_tensor(action, num_envs: int) -> torch.Tensor:
     action = torch.as_tensor(action).detach().float().cpu()  # the env and its kernels run on the CPU
     if action.shape != (num_envs, spec.NUM_DOFS):
         raise ValueError(f"actions must be ({num_envs}, {spec.NUM_DOFS}), a row per env, got {tuple(action.shape)}")
-    if not np.isfinite(action.numpy()).all():  # numpy's check: ~2 us against torch's ~8
-        bad = torch.nonzero(~torch.isfinite(action).all(1)).squeeze(1).tolist()
-        raise ValueError(f"actions of {env_list(bad)} are not finite (NaN or inf)")
     return action
+
+
+def _not_finite(action: np.ndarray) -> ValueError:
+    bad = np.flatnonzero(~np.isfinite(action).all(1)).tolist()
+    return ValueError(f"actions of {env_list(bad)} are not finite (NaN or inf)")
 
 
 def env_list(ids: list[int], shown: int = 8) -> str:
@@ -66,6 +87,7 @@ class ActionMap:
             kind[body], first[body], column[body] = (BALL if joint_kind == "ball" else HINGE), start, width
             width += 4 if joint_kind == "ball" else 1
         self._tables = (*(x.numpy() for x in (self.mid, self.half, self.lower, self.upper)), kind, first, column)
+        self._width = width
 
     def to_dof(self, action: torch.Tensor) -> torch.Tensor:
         """DoF set points (N, 28) from actions (N, 28); actions outside [-1, 1] are clipped, and so are set points
@@ -85,25 +107,35 @@ class ActionMap:
         joint_quat = dof_to_joint_quat(dof)
         return joint_quat, torch.cat((joint_quat.flatten(-2), dof), dim=-1).index_select(-1, self.sources)
 
-    def to_pd_targets_compiled(self, action: torch.Tensor) -> tuple[torch.Tensor, np.ndarray]:
-        """to_pd_targets in one numba loop (the compiled env's: ~10 us at N = 64 against ~0.1 ms compiled by torch
-        and ~0.3 inside a step), the flat targets as float64 numpy for the physics pool; the same float32 values."""
+    def to_pd_targets_compiled(self, action: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+        """The actions (N, 28) float32 (action_array's) clipped to [-1, 1], and to_pd_targets of them, in one numba
+        loop (the compiled env's: ~10 us at N = 64 against ~0.1 ms compiled by torch and ~0.3 inside a step), the
+        flat targets as float64 numpy for the physics pool; the same float32 values. A non-finite action is
+        checked_actions' ValueError, before anything is computed."""
         n = action.shape[0]
-        joint_quat, flat = torch.empty(n, spec.NUM_BODIES, 4), np.empty((n, len(self.sources)))
-        _pd_targets(action.contiguous().numpy(), *self._tables, joint_quat.numpy(), flat)
-        return joint_quat, flat
+        clipped, joint_quat = np.empty((n, spec.NUM_DOFS), np.float32), np.empty((n, spec.NUM_BODIES, 4), np.float32)
+        flat = np.empty((n, self._width))
+        if _pd_targets(action, *self._tables, clipped, joint_quat, flat) >= 0:
+            raise _not_finite(action)
+        return torch.from_numpy(clipped), torch.from_numpy(joint_quat), flat
 
 
 @compiled
-def _pd_targets(action, mid, half, lower, upper, kind, first, column, joint_quat, flat):
-    """ActionMap.to_pd_targets of actions (N, D) into joint_quat (N, J, 4) and flat (N, W), in float32 as torch:
-    kind BALL a ball joint (its quaternion exp(v) at flat[column:column + 4]), HINGE a hinge (its angle at
-    flat[column]), FIXED no joint (the identity)."""
+def _pd_targets(action, mid, half, lower, upper, kind, first, column, clipped, joint_quat, flat):
+    """ActionMap.to_pd_targets of actions (N, D) into joint_quat (N, J, 4) and flat (N, W), in float32 as torch,
+    the actions clipped to [-1, 1] into clipped (N, D): kind BALL a ball joint (its quaternion exp(v) at
+    flat[column:column + 4]), HINGE a hinge (its angle at flat[column]), FIXED no joint (the identity). Returns
+    the first env with a non-finite action (nothing written), or -1."""
     f32 = np.float32
+    for i in range(action.shape[0]):
+        for d in range(action.shape[1]):
+            if not np.isfinite(action[i, d]):
+                return i
     dof = np.empty(action.shape[1], dtype=np.float32)
     for i in range(action.shape[0]):
         for d in range(action.shape[1]):
             a = min(max(action[i, d], f32(-1.0)), f32(1.0))
+            clipped[i, d] = a
             dof[d] = min(max(mid[d] + a * half[d], lower[d]), upper[d])
         for j in range(kind.shape[0]):
             x, y, z, w = f32(0.0), f32(0.0), f32(0.0), f32(1.0)
@@ -120,6 +152,7 @@ def _pd_targets(action, mid, half, lower, upper, kind, first, column, joint_quat
             if kind[j] == BALL:
                 for k in range(4):
                     flat[i, column[j] + k] = joint_quat[i, j, k]
+    return -1
 
 
 def _per_dof(attribute: str) -> torch.Tensor:

@@ -293,18 +293,36 @@ def after_physics(state: tuple, contacts, directive: torch.Tensor, mask: torch.T
     return after_physics_of_arrays(arrays)
 
 
-def after_physics_of_arrays(arrays: list | tuple) -> dict[str, torch.Tensor]:
+def after_physics_of_arrays(arrays: list | tuple, flags: np.ndarray | None = None) -> dict[str, torch.Tensor]:
     """after_physics of numpy arrays in its order (the state's six, contacts, directive, mask, t, action,
     prev_action, terminate_on_fall, torque_l1) whose env counts are known to agree: the env's own buffers, of a
     size fixed when it is built, which it passes each step without the checks and conversions (with
-    observation_kernel.observe_of_arrays: the env's post-physics work took 34 us a step at N = 1 against 53)."""
+    observation_kernel.observe_of_arrays: the env's post-physics work took 34 us a step at N = 1 against 53).
+    flags: bool (R >= 2, N) whose rows 0 and 1 take fall and invalid (the env's, for episode_ends)."""
     n = arrays[9].shape[0]
-    frames = np.empty((n, LAYOUT.size), np.float32)
-    floats, flags = np.empty((len(FLOATS), n), np.float32), np.empty((2, n), np.bool_)
+    frames, floats = np.empty((n, LAYOUT.size), np.float32), np.empty((len(FLOATS), n), np.float32)
+    flags = np.empty((2, n), np.bool_) if flags is None else flags
     bad = _after_physics(*arrays, *TABLES, frames, floats, flags)
     if bad >= 0:
         raise ValueError(f"step kernel: env {bad} at time {int(arrays[9][bad])} does not fit its "
                          f"{arrays[7].shape[1]} directive frames")  # fmt: skip
-    flag = torch.from_numpy(flags)
     return {"frames": torch.from_numpy(frames), **dict(zip(FLOATS, torch.from_numpy(floats).unbind(0), strict=True)),
-            "fall": flag[0], "invalid": flag[1]}  # fmt: skip
+            "fall": torch.from_numpy(flags[0]), "invalid": torch.from_numpy(flags[1])}  # fmt: skip
+
+
+@compiled
+def episode_ends(t, last_frame, written, length, horizon, flags):
+    """The step's end flags and top-up check for every env after the post-physics kernel, in one loop (as numpy
+    operations they were ~8 of the step's calls, each ~3-5 us after the physics at N = 1). flags: bool (4, N), rows
+    0 and 1 fall and invalid (the kernel's); writes row 2, timeout (the directive's last frame reached, not in a
+    fall or a blow-up), and row 3, done (any of the three). t: each env's time after the step; written: the
+    directive frames written (of `length`, the padded directive's). Returns (how many envs are done, how many will
+    read frames t + 1..t + horizon that are not yet written)."""
+    ended, due = 0, 0
+    for i in range(t.shape[0]):
+        end, fall, invalid = t[i] >= last_frame[i], flags[0, i], flags[1, i]
+        flags[2, i] = end and not fall and not invalid
+        flags[3, i] = end or fall or invalid
+        ended += flags[3, i]
+        due += t[i] + horizon >= written[i] and written[i] < length
+    return ended, due

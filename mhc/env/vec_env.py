@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from mhc.env import observation_kernel, step_kernel
-from mhc.env.actions import ActionMap, TorqueEstimate, checked_actions, env_list
+from mhc.env.actions import ActionMap, TorqueEstimate, action_array, checked_actions, env_list
 from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, draws_lazily, frame_mask, ready
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
 from mhc.env.termination import detect_blowup, detect_fall
@@ -313,59 +313,71 @@ class HumanoidVecEnv:
         running "blowups" count."""
         if not self._all_started:
             self._require_started()
-        action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
         if self.config.compiled:
-            target_quat, targets = self.actions.to_pd_targets_compiled(action)
+            action, target_quat, targets = self.actions.to_pd_targets_compiled(action_array(action, self.num_envs))
         else:
+            action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
             target_quat, targets = self.actions.to_pd_targets(action)
             targets = targets.double().numpy()
         self.pool.step(targets)
-        views = self._views
-        views.t[:] += 1  # the step's bookkeeping in numpy: after the physics torch's small operations ran ~3x slower
-        if self._due_within(0).any():  # frames t..t+H are read: write those behind, and with them those that
-            # would be within TOP_UP_AHEAD steps
-            self._write_ahead(np.flatnonzero(self._due_within(TOP_UP_AHEAD)))
-        out = self._after_physics(action, target_quat)
+        # the step's bookkeeping in numpy and numba: after the physics has evicted their code from the caches,
+        # torch's small operations ran ~3x slower
+        self._views.t[:] += 1
+        out, flags, ended = self._after_physics(action, target_quat)
         self.frames, self.prev_action = out.pop("frames"), action
-        fall, invalid = out["fall"].numpy(), out["invalid"].numpy()
-        timeout = views.t >= views.last_frame
-        done = fall | timeout | invalid
         final_obs, reward = out.pop("obs"), out.pop("reward")
-        info = {**out, "timeout": torch.from_numpy(timeout & ~fall & ~invalid), "final_obs": final_obs,
+        info = {**out, "timeout": torch.from_numpy(flags[2]), "final_obs": final_obs,
                 "fallen_start": self.fallen_start.clone(), "frames": self.frames.clone()}  # fmt: skip
         obs = final_obs
-        if done.any():
-            ids = np.flatnonzero(done)
-            self.blowups += int(invalid.sum())
+        if ended:
+            ids = np.flatnonzero(flags[3])
+            self.blowups += int(flags[1].sum())
             obs = final_obs.clone()
             obs.numpy()[ids] = self._start_next(torch.from_numpy(ids)).numpy()
         info["blowups"] = self.blowups
-        return obs, reward, torch.from_numpy(done), info
+        return obs, reward, torch.from_numpy(flags[3]), info
 
-    def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """after_physics of the pool's new state: in numba when the config asks for compiled kernels (reading the
-        pool's arrays as they are)."""
-        pool = self.pool
+    def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> tuple[dict, np.ndarray, int]:
+        """after_physics of the pool's new state (in numba when the config asks for compiled kernels, reading the
+        pool's arrays as they are), with the directives' frames that the observations read written first; and the
+        end flags (4, N) (fall, invalid, timeout: the directive's end, not in a fall or a blow-up; done: any) and
+        how many envs are done."""
+        pool, views = self.pool, self._views
+        flags = np.empty((4, self.num_envs), np.bool_)
         if not self.config.compiled:
+            self._top_up(self._due_within(0).any())
             applied = torch.from_numpy(pool.torque_l1).float() if pool.reports_torques else None
-            return after_physics(state_tensors(pool.state), torch.from_numpy(pool.contacts.copy()), self.directive,
-                                 self.mask, self.look, self.t, action, self.prev_action, target_quat,
-                                 self.terminate_on_fall, self.torque, self.config.horizon, applied)  # fmt: skip
+            out = after_physics(state_tensors(pool.state), torch.from_numpy(pool.contacts.copy()), self.directive,
+                                self.mask, self.look, self.t, action, self.prev_action, target_quat,
+                                self.terminate_on_fall, self.torque, self.config.horizon, applied)  # fmt: skip
+            flags[0], flags[1], end = out["fall"].numpy(), out["invalid"].numpy(), views.t >= views.last_frame
+            flags[2], flags[3] = end & ~flags[0] & ~flags[1], end | flags[0] | flags[1]
+            return out, flags, int(flags[3].sum())
         state = pool.state.arrays()
         if pool.reports_torques:
             torque = pool.torque_l1
         else:
             torque = self.torque(target_quat, *(torch.from_numpy(x).float() for x in state[4:])).numpy()
-        views = self._views
-        # the kernels' unchecked entries: every array here is one of this env's, of the sizes it was built with
+        # the kernels' unchecked entries: every array here is one of this env's, of the sizes it was built with.
+        # The post-physics kernel reads each env's frame t, which is always written (a step's top-up writes the
+        # frames up to t + horizon), so the top-up of the observations' frames t + 1..t + horizon comes after it
         out = step_kernel.after_physics_of_arrays((*state, pool.contacts, views.directive, views.mask, views.t,
                                                    action.numpy(), self.prev_action.numpy(), views.terminate_on_fall,
-                                                   torque))  # fmt: skip
+                                                   torque), flags)  # fmt: skip
+        ended, due = step_kernel.episode_ends(views.t, views.last_frame, views.written, views.directive.shape[1],
+                                              self.config.horizon, flags)  # fmt: skip
+        self._top_up(due)
         obs = np.empty((self.num_envs, self.observation_size), np.float32)
         observation_kernel.observe_of_arrays(out["frames"].numpy(), views.look, self._all_rows, views.t,
                                              self.config.horizon, obs)  # fmt: skip
         out["obs"] = torch.from_numpy(obs)
-        return out
+        return out, flags, ended
+
+    def _top_up(self, due: bool) -> None:
+        """Where frames t..t+H are read that are not yet written (due), write them, and with them those of the
+        envs that would need theirs within TOP_UP_AHEAD steps."""
+        if due:
+            self._write_ahead(np.flatnonzero(self._due_within(TOP_UP_AHEAD)))
 
     def _require_started(self) -> None:
         """A RuntimeError naming the envs that have no episode yet (step before reset)."""

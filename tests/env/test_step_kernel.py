@@ -4,6 +4,7 @@ The reference runs in float64 on the same inputs: the kernel computes its geomet
 float32 is ~1e-5 m off at the feet (the eager env's; tests/env/test_env.py compares the two envs' rollouts).
 """
 
+import numpy as np
 import pytest
 import torch
 
@@ -116,3 +117,18 @@ def test_a_time_past_the_directive_is_refused(recorded):
     inputs["t"][3], inputs["t"][1] = 0, -1
     with pytest.raises(ValueError, match="env 1 at time -1 does not fit"):
         _kernel(inputs)
+
+
+def test_episode_ends_on_hand_made_cases():
+    """Rows 2 and 3 (timeout, done) from fall and invalid, and the count of envs whose next lookahead reads
+    unwritten frames: env 0 runs on, 1 reaches its last frame, 2 falls on it (a fall, not a timeout), 3 blows up,
+    4 reads frame written + 0 next (due), 5 would too but its whole padded directive is written."""
+    t = np.array([5, 9, 9, 3, 20, 40])
+    last_frame = np.array([9, 9, 9, 9, 60, 45])
+    written = np.array([32, 32, 32, 32, 30, 50])
+    flags = np.zeros((4, 6), dtype=bool)
+    flags[0, 2], flags[1, 3] = True, True
+    ended, due = step_kernel.episode_ends(t, last_frame, written, 50, 10, flags)
+    assert flags[2].tolist() == [False, True, False, False, False, False]
+    assert flags[3].tolist() == [False, True, True, True, False, False]
+    assert (ended, due) == (3, 1)
