@@ -306,7 +306,9 @@ def after_physics_of_arrays(arrays: list | tuple, flags: np.ndarray | None = Non
     if bad >= 0:
         raise ValueError(f"step kernel: env {bad} at time {int(arrays[9][bad])} does not fit its "
                          f"{arrays[7].shape[1]} directive frames")  # fmt: skip
-    return {"frames": torch.from_numpy(frames), **dict(zip(FLOATS, torch.from_numpy(floats).unbind(0), strict=True)),
+    # a tensor from each numpy row: the outputs' wrapping took 16 us at N = 1 after the physics against 25 with torch's
+    # unbind of the (8, N) tensor (bench_env_ab in process N = 1: 1.006, within the noise)
+    return {"frames": torch.from_numpy(frames), **dict(zip(FLOATS, map(torch.from_numpy, floats), strict=True)),
             "fall": torch.from_numpy(flags[0]), "invalid": torch.from_numpy(flags[1])}  # fmt: skip
 
 
