@@ -262,20 +262,28 @@ class LoopWorkers:
         stop_workers(self.conns, self.procs, None, timeout=10)
 
 
+ACTION_BANK_STEPS = 256
+
+
 class EnvLoop:
-    """An env (any with HumanoidVecEnv's reset and step) stepped with uniform random actions."""
+    """An env (any with HumanoidVecEnv's reset and step) stepped with uniform random actions, drawn ahead for
+    ACTION_BANK_STEPS steps and cycled (episodes last ~20 steps under them): drawn each step (torch.rand, its
+    scaling, a torch sum of the dones) they took ~30 us of a step at N = 1 in a live loop (after the physics, small
+    torch calls run several times slower), which is the harness's work, not the env's; the replay draws nothing."""
 
     def __init__(self, env):
         self.env = env
         self.env.reset()
-        self.generator = torch.Generator().manual_seed(0)
-        self.steps, self.dones = 0, 0
+        generator = torch.Generator().manual_seed(0)
+        self.actions = list((torch.rand(ACTION_BANK_STEPS, env.num_envs, 28, generator=generator) * 2 - 1).unbind(0))
+        self.steps, self.dones, self._next = 0, 0, 0
         for _ in range(20):  # compiles the kernels (when asked to) outside the timed steps
             self._step()
 
     def _step(self) -> int:
-        _, _, done, _ = self.env.step(torch.rand(self.env.num_envs, 28, generator=self.generator) * 2 - 1)
-        return int(done.sum())
+        action, self._next = self.actions[self._next], (self._next + 1) % ACTION_BANK_STEPS
+        _, _, done, _ = self.env.step(action)
+        return int(done.numpy().sum())
 
     def run(self, seconds: float) -> tuple[int, float]:
         """Env steps (of all envs) and seconds taken, stepping for about `seconds`."""
