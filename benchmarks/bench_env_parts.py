@@ -122,7 +122,7 @@ def main() -> None:
     bare = PhysicsConfig(stable_pd_solver="bullet")
     config = EnvConfig(compiled=True, physics=replace(bare, stable_pd_solver=args.solver))
     env = HumanoidVecEnv(args.n, EpisodeSampler(mplus, p_fallen=0.0, seed=0), config)
-    fused = args.solver == "batched" and env.pool.world._calls is not None  # stable_pd._substeps: no parts to time
+    fused = args.solver == "batched" and env.pool.world._calls is not None  # stable_pd.substeps_of_arrays: no parts to time
     loop = EnvLoop(env)  # compiles the kernels
     timer = PartTimer()
     instrument(env, timer)
@@ -166,7 +166,7 @@ def main() -> None:
           f"rounds of {args.seconds:g} s (the env's step without the repeated runs)")  # fmt: skip
     print(f"{'part':<26} {'in the step':>12} {'again at once':>14} {'ratio':>6}")
     print(f"{PHYSICS:<26} {median[f'{PHYSICS} first']:>12.2f}")
-    if fused:  # mhc.sim.stable_pd._substeps: the reads, torques, sends and steps in one call, not timed apart
+    if fused:  # mhc.sim.stable_pd.substeps_of_arrays: the reads, torques, sends and steps in one call, not timed apart
         print(f"{STABLE_PD + ' (batched)':<26} {'(inside the physics: one compiled call through the C API)':>12}")
     else:
         print(f"{STABLE_PD + (' (batched)' if args.solver == 'batched' else ' sends'):<26} "

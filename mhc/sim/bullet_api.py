@@ -1,5 +1,5 @@
 """PyBullet's C API called from numba: a world's state reads, torque sends, steps and ground contacts for all its
-humanoids in one compiled call each (mhc.sim.stable_pd._substeps runs a control step's substeps in one), where
+humanoids in one compiled call each (mhc.sim.stable_pd.substeps_of_arrays runs a control step's substeps in one), where
 PyBullet's Python functions cost a call (and a tuple of tuples built) per humanoid.
 
 pybullet's module exports its C API (the b3... functions of PhysicsClientC_API.h) but not the handle of a client

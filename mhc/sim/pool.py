@@ -51,7 +51,11 @@ def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> 
         world.reset_many(which.tolist(), buffers.state("reset", rows), which)
         return world
     elif command == "step":
-        world.step_flat(buffers.arrays["targets"][rows])
+        targets, state = buffers.arrays["targets"][rows], buffers.state("state", rows)
+        if world.step_and_read(targets, state, buffers.arrays["contacts"][rows]):  # the step and its reads in one
+            buffers.arrays["torque_l1"][rows] = world.torque_l1
+            return world
+        world.step_flat(targets)
         buffers.arrays["torque_l1"][rows] = world.torque_l1
     elif command == "limp":
         world.step_flat(None)

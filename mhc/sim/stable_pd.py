@@ -16,7 +16,7 @@ PyBullet solves this inside each humanoid's setJointMotorControlMultiDofArray ca
 whole batch is one numba loop (the solve included), and the torques go out as one TORQUE_CONTROL command a humanoid.
 It needs the state before every substep: BulletWorld keeps the last read and re-reads what changed. Through
 PyBullet's C API (mhc.sim.bullet_api) a control step's substeps, reads, torques, sends and steps, are one compiled
-call (`_substeps`); else the world makes PyBullet's Python calls around `BatchedStablePD.torques`.
+call (`substeps_of_arrays`; mhc.sim.world fuses the state read after it into the same call); else the world makes PyBullet's Python calls around `BatchedStablePD.torques`.
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, 
 
 
 @compiled_after(dynamics, bullet_api)
-def _substeps(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, rows, tree, inertia, kp, kd,
+def substeps_of_arrays(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, rows, tree, inertia, kp, kd,
               effort, dt, base, positions, dof_vel, targets, torques, torque_l1, workspace):  # fmt: skip
     """`substeps` physics steps of every humanoid through PyBullet's C API (mhc.sim.bullet_api), each after stable
     PD toward targets (N, W) computed and sent: the state read before it where it is stale (fresh (N,): which rows
@@ -171,16 +171,25 @@ class BatchedStablePD:
                         *self.workspace.arrays)  # fmt: skip
         return out
 
+    def substep_arguments(self, calls, bodies: np.ndarray, q_cols: np.ndarray, u_cols: np.ndarray, scratch: tuple,
+                          raw: tuple, fresh: np.ndarray, torques: np.ndarray, torque_l1: np.ndarray,
+                          substeps: int) -> tuple[tuple, tuple]:  # fmt: skip
+        """substeps_of_arrays' arguments before the targets and after them, for `substeps` below (see there) and for
+        a compiled caller that runs it with more around it (BulletWorld.step_and_read): a world's arrays, so made
+        once."""
+        outs, rows = scratch
+        before = (calls.functions, calls.handle, bodies, q_cols, u_cols, outs, p.TORQUE_CONTROL, substeps, fresh, rows,
+                  self.tree.arrays(), self.inertia, self.kp, self.kd, self.effort, self.dt, *raw)  # fmt: skip
+        return before, (torques, torque_l1, self.workspace.arrays)
+
     def substeps(self, calls, bodies: np.ndarray, q_cols: np.ndarray, u_cols: np.ndarray, scratch: tuple, raw: tuple,
                  fresh: np.ndarray, targets: np.ndarray, torques: np.ndarray, torque_l1: np.ndarray,
                  substeps: int) -> int:  # fmt: skip
         """`substeps` physics steps through the C API `calls` (mhc.sim.bullet_api.BulletCalls) of a world's humanoids
         (bodies; q_cols and u_cols: their joints' places in PyBullet's q and u; scratch: the world's int64 arrays for
         the C calls' out-parameters (8,) and the stale rows (N,)), each after the torques toward flat targets (N, W)
-        sent, in one compiled call (`_substeps`): raw (base, positions, dof_vel) read again where not fresh, torques
-        (N, 28) and torque_l1 (N,) written. Returns `_substeps`' code."""
-        outs, rows = scratch
-        return _substeps(calls.functions, calls.handle, bodies, q_cols, u_cols, outs, p.TORQUE_CONTROL, substeps,
-                         fresh, rows, self.tree.arrays(), self.inertia, self.kp, self.kd, self.effort, self.dt, *raw,
-                         np.ascontiguousarray(targets, dtype=np.float64), torques, torque_l1,
-                         self.workspace.arrays)  # fmt: skip
+        sent, in one compiled call (`substeps_of_arrays`): raw (base, positions, dof_vel) read again where not
+        fresh, torques (N, 28) and torque_l1 (N,) written. Returns `substeps_of_arrays`' code."""
+        before, after = self.substep_arguments(calls, bodies, q_cols, u_cols, scratch, raw, fresh, torques, torque_l1,
+                                               substeps)  # fmt: skip
+        return substeps_of_arrays(*before, np.ascontiguousarray(targets, dtype=np.float64), *after)

@@ -23,11 +23,11 @@ import pybullet_data
 import torch
 
 from mhc.humanoid import spec
-from mhc.jit import BALL, HINGE, compiled, compiled_inline
+from mhc.jit import BALL, HINGE, compiled, compiled_after, compiled_inline
 from mhc.kinematics import dof_slots, dof_to_joint_quat, joint_quat_to_dof
 from mhc.layout import LAYOUT
 from mhc.motion import compute_frames
-from mhc.sim import bullet_api
+from mhc.sim import bullet_api, dynamics, stable_pd
 from mhc.sim.humanoid import BulletHumanoid, hinge_angle
 from mhc.sim.stable_pd import BatchedStablePD
 
@@ -191,6 +191,7 @@ class BulletWorld:
         # known under the batched stable PD (the torques it sends); NaN under PyBullet's own stable PD and the servo,
         # which report zero applied torque
         self.torque_l1 = np.full(n, np.nan)
+        self._step_read = None  # step_and_read's arguments, made on its first call
 
     def _disable_cross_collisions(self) -> None:
         """Humanoids collide with the plane only: group 2 / mask 1 against the plane's group 1 / mask 2 (Bullet
@@ -509,6 +510,30 @@ class BulletWorld:
                 out[row, body_of_link.get(contact[4], 0)] = True
         return out
 
+    def step_and_read(self, targets: np.ndarray, out: SimState, contacts: np.ndarray) -> bool:
+        """step_flat(targets), then read_state(out) and ground_contacts(contacts), in one compiled call
+        (`_step_and_read`) where the step is one already (batched stable PD through the C API, contacts read through
+        it); False, with nothing done, where not. As separate calls after the physics, whose work has evicted the
+        callers' code from the caches, the read and the contacts cost ~12 and ~7 us at N = 1, most of it the calls'."""
+        if self._batched_pd is None or self._calls is None or self._calls.contacts is None:
+            return False
+        if self._step_read is None:  # the world's own arrays: made once
+            before, after = self._batched_pd.substep_arguments(
+                self._calls, self._body_ids, self._q_cols, self._u_cols, (self._outs, self._stale_rows), self._raw,
+                self._raw_fresh, self._torques, self.torque_l1, self.config.substeps)  # fmt: skip
+            size, done = self._calls.contacts
+            self._step_read = (before, (*after, self._all_rows, self._base_com, self.offsets, self._joint_kinds,
+                                        self._joint_columns), (self.plane, done, size, self._row_of_id,
+                                        self._body_of_link, self._contact_info))  # fmt: skip
+        before, reads, contact_reads = self._step_read
+        failed = _step_and_read(*before, np.ascontiguousarray(targets, dtype=np.float64), *reads, *out.arrays(),
+                                *contact_reads, contacts)  # fmt: skip
+        if failed > 0:
+            raise self._no_state(failed - 1)
+        if failed < 0:
+            raise RuntimeError("PyBullet did not answer the request for the ground's contacts")
+        return True
+
     def save_snapshot(self, path: str) -> None:
         """Write the whole physics state, contact caches included, to a .bullet file (for exact resume)."""
         p.saveBullet(str(path), physicsClientId=self.client)
@@ -566,6 +591,31 @@ def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, colu
                 half = positions[i, c] / 2.0
                 joint_quat[i, b, 0], joint_quat[i, b, 1], joint_quat[i, b, 2], joint_quat[i, b, 3] = (
                     0.0, np.sin(half), 0.0, np.cos(half))  # fmt: skip
+
+
+@compiled_after(dynamics, stable_pd, bullet_api)
+def _step_and_read(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, stale, tree, inertia, kp,
+                   kd, effort, dt, base, positions, velocities, targets, torques, torque_l1, workspace, rows, com,
+                   offsets, kinds, columns, root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, plane, done,
+                   record_size, row_of_id, body_of_link, info, contacts):  # fmt: skip
+    """BulletWorld.step_and_read: stable_pd.substeps_of_arrays, then the raw state of every humanoid (rows: all of
+    them) read and converted as read_state does, then ground_contacts. Returns 0; 1 + the row of a humanoid
+    PyBullet gave no state of; -1 where the contact request was not answered."""
+    failed = stable_pd.substeps_of_arrays(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh,
+                                          stale, tree, inertia, kp, kd, effort, dt, base, positions, velocities,
+                                          targets, torques, torque_l1, workspace)  # fmt: skip
+    if failed:
+        return failed
+    failed = bullet_api.read_states(fns, handle, bodies, rows, q_cols, u_cols, base, positions, velocities, outs)
+    if failed:
+        return 1 + rows[failed - 1]
+    fresh[:] = True
+    _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, columns, root_pos, root_quat, lin_vel,
+                    ang_vel, joint_quat, dof_vel)  # fmt: skip
+    contacts[:, :] = False
+    if bullet_api.ground_contacts(fns, handle, plane, done, record_size, row_of_id, body_of_link, info, contacts) < 0:
+        return -1
+    return 0
 
 
 @compiled

@@ -133,6 +133,33 @@ def test_a_world_steps_through_the_c_api_as_through_pybullets_calls(solver):
         theirs.close()
 
 
+@linux
+def test_the_fused_step_and_read_gives_what_pybullets_calls_give_after_every_step():
+    """step_and_read (the substeps, the state read and the contacts in one compiled call) against a world of
+    PyBullet's Python calls stepped and read apart: the same states and contacts bit for bit after each of 40
+    control steps (falls included), the same |tau|_1 to rounding; and a world with no C API says it cannot."""
+    ours, theirs = _started(3, c_api=True), _started(3, c_api=False)
+    try:
+        assert not theirs.step_and_read(np.zeros((3, 36)), empty_state(3), np.zeros((3, spec.NUM_BODIES), bool))
+        rng = np.random.default_rng(11)
+        state, contacts, touched = empty_state(3), np.ones((3, spec.NUM_BODIES), dtype=bool), False
+        for _ in range(40):
+            targets = _random_targets(ours, rng)
+            assert ours.step_and_read(targets, state, contacts)
+            theirs.step_flat(targets)
+            expected = theirs.read_state()
+            for field in fields(state):
+                np.testing.assert_array_equal(getattr(state, field.name), getattr(expected, field.name),
+                                              err_msg=field.name)  # fmt: skip
+            np.testing.assert_array_equal(contacts, theirs.ground_contacts())
+            np.testing.assert_allclose(ours.torque_l1, theirs.torque_l1, rtol=1e-14)
+            touched = touched or bool(contacts[:, 1:].any())
+        assert touched and np.abs(state.root_lin_vel).max() > 0.1  # fallen: the test saw motion and contacts
+    finally:
+        ours.close()
+        theirs.close()
+
+
 def test_the_environment_variable_keeps_pybullets_python_calls(monkeypatch):
     monkeypatch.setenv(bullet_api.CALLS_VARIABLE, "python")
     world = BulletWorld(1)
