@@ -244,15 +244,16 @@ def _fall(sim, raw, given, contacts, i, ch, feet, limits):
 
 @compiled
 def _after_physics(root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, contacts, directive, mask, t, action,
-                   prev_action, terminate_on_fall, torque, parents, offsets, kind, first, ch, feet, limits, frames,
-                   floats, flags):  # fmt: skip
+                   prev_action, terminate_on_fall, torque, parents, offsets, kind, first, ch, feet, limits, tick,
+                   frames, floats, flags):  # fmt: skip
     """Every env's frame into frames (N, F), its FLOATS into floats (8, N), fall and blow-up into flags (2, N) (rows:
-    one view a term); returns the first env whose time is outside its directive (nothing written for it or after
-    it: numba does not check bounds), -1 when none is."""
+    one view a term), each env's t advanced by one first where tick; returns the first env whose time is outside its
+    directive (nothing written for it or after it: numba does not check bounds), -1 when none is."""
     n, bodies = root_pos.shape[0], parents.shape[0]
     pos, rot, terms = np.empty((bodies, 3)), np.empty((bodies, 4)), np.empty(4)
     sim, tgt = np.empty(frames.shape[1]), np.empty(frames.shape[1])  # float64 copies the rewards read
     for i in range(n):
+        t[i] += tick
         if t[i] < 0 or t[i] >= directive.shape[1]:
             return i
         out, raw, given = frames[i], directive[i, t[i]], mask[i, t[i]]
@@ -293,16 +294,19 @@ def after_physics(state: tuple, contacts, directive: torch.Tensor, mask: torch.T
     return after_physics_of_arrays(arrays)
 
 
-def after_physics_of_arrays(arrays: list | tuple, flags: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+def after_physics_of_arrays(arrays: list | tuple, flags: np.ndarray | None = None,
+                            tick: bool = False) -> dict[str, torch.Tensor]:  # fmt: skip
     """after_physics of numpy arrays in its order (the state's six, contacts, directive, mask, t, action,
     prev_action, terminate_on_fall, torque_l1) whose env counts are known to agree: the env's own buffers, of a
     size fixed when it is built, which it passes each step without the checks and conversions (with
     observation_kernel.observe_of_arrays: the env's post-physics work took 34 us a step at N = 1 against 53).
-    flags: bool (R >= 2, N) whose rows 0 and 1 take fall and invalid (the env's, for episode_ends)."""
+    flags: bool (R >= 2, N) whose rows 0 and 1 take fall and invalid (the env's, for episode_ends). tick: advance
+    t by one first, in the kernel (the env's clock for the step: as a numpy call of its own it took ~8-10 us at
+    N = 1, in the caches' state of a step)."""
     n = arrays[9].shape[0]
     frames, floats = np.empty((n, LAYOUT.size), np.float32), np.empty((len(FLOATS), n), np.float32)
     flags = np.empty((2, n), np.bool_) if flags is None else flags
-    bad = _after_physics(*arrays, *TABLES, frames, floats, flags)
+    bad = _after_physics(*arrays, *TABLES, tick, frames, floats, flags)
     if bad >= 0:
         raise ValueError(f"step kernel: env {bad} at time {int(arrays[9][bad])} does not fit its "
                          f"{arrays[7].shape[1]} directive frames")  # fmt: skip

@@ -231,9 +231,12 @@ class HumanoidVecEnv:
             for i in rows.tolist():
                 self.recipes[i] = None
             self._put_frames(rows, 0, chunk.directive, chunk.look, frame_mask(episodes), length)
-        # prev_action and frames are replaced each step, so they have no lasting views
+        # prev_action and frames are replaced each step, so they have no lasting views; frames, which the last step
+        # handed out as info["frames"] (not a copy), is written in a copy
         self.prev_action.numpy()[rows] = 0.0
-        self.frames.numpy()[rows] = episodes.init.numpy()
+        frames = self.frames.numpy().copy()
+        frames[rows] = episodes.init.numpy()
+        self.frames = torch.from_numpy(frames)
         self.pool.reset(rows, chunk.init_state)
 
     def _write_ahead(self, env_ids: np.ndarray) -> None:
@@ -319,15 +322,18 @@ class HumanoidVecEnv:
             action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
             target_quat, targets = self.actions.to_pd_targets(action)
             targets = targets.double().numpy()
+        if not self.config.compiled:  # the compiled step's post-physics kernel advances the clock itself
+            self._views.t[:] += 1
         self.pool.step(targets)
         # the step's bookkeeping in numpy and numba: after the physics has evicted their code from the caches,
         # torch's small operations ran ~3x slower
-        self._views.t[:] += 1
         out, flags, ended = self._after_physics(action, target_quat)
         self.frames, self.prev_action = out.pop("frames"), action
         final_obs, reward = out.pop("obs"), out.pop("reward")
+        # frames are new each step (a reset writes a copy), fallen_start is the buffer's: copied, through numpy (a
+        # torch clone of each took ~6 us at N = 1)
         info = {**out, "timeout": torch.from_numpy(flags[2]), "final_obs": final_obs,
-                "fallen_start": self.fallen_start.clone(), "frames": self.frames.clone()}  # fmt: skip
+                "fallen_start": torch.from_numpy(self._views.fallen_start.copy()), "frames": self.frames}  # fmt: skip
         obs = final_obs
         if ended:
             ids = np.flatnonzero(flags[3])
@@ -345,7 +351,8 @@ class HumanoidVecEnv:
         pool, views = self.pool, self._views
         flags = np.empty((4, self.num_envs), np.bool_)
         if not self.config.compiled:
-            self._top_up(self._due_within(0).any())
+            if self._due_within(0).any():
+                self._top_up()
             applied = torch.from_numpy(pool.torque_l1).float() if pool.reports_torques else None
             out = after_physics(state_tensors(pool.state), torch.from_numpy(pool.contacts.copy()), self.directive,
                                 self.mask, self.look, self.t, action, self.prev_action, target_quat,
@@ -363,21 +370,21 @@ class HumanoidVecEnv:
         # frames up to t + horizon), so the top-up of the observations' frames t + 1..t + horizon comes after it
         out = step_kernel.after_physics_of_arrays((*state, pool.contacts, views.directive, views.mask, views.t,
                                                    action.numpy(), self.prev_action.numpy(), views.terminate_on_fall,
-                                                   torque), flags)  # fmt: skip
+                                                   torque), flags, tick=True)  # fmt: skip
         ended, due = step_kernel.episode_ends(views.t, views.last_frame, views.written, views.directive.shape[1],
                                               self.config.horizon, flags)  # fmt: skip
-        self._top_up(due)
+        if due:
+            self._top_up()
         obs = np.empty((self.num_envs, self.observation_size), np.float32)
         observation_kernel.observe_of_arrays(out["frames"].numpy(), views.look, self._all_rows, views.t,
                                              self.config.horizon, obs)  # fmt: skip
         out["obs"] = torch.from_numpy(obs)
         return out, flags, ended
 
-    def _top_up(self, due: bool) -> None:
-        """Where frames t..t+H are read that are not yet written (due), write them, and with them those of the
-        envs that would need theirs within TOP_UP_AHEAD steps."""
-        if due:
-            self._write_ahead(np.flatnonzero(self._due_within(TOP_UP_AHEAD)))
+    def _top_up(self) -> None:
+        """Where frames t..t+H are read that are not yet written (the caller has found some), write them, and with
+        them those of the envs that would need theirs within TOP_UP_AHEAD steps."""
+        self._write_ahead(np.flatnonzero(self._due_within(TOP_UP_AHEAD)))
 
     def _require_started(self) -> None:
         """A RuntimeError naming the envs that have no episode yet (step before reset)."""
@@ -420,6 +427,7 @@ class HumanoidVecEnv:
         if "written" not in state:  # a snapshot from before drawn episodes: every directive written whole
             state = {**state, "written": torch.full_like(self.written, self.directive.shape[1]),
                      "recipes": [None] * self.num_envs}  # fmt: skip
+        self.frames = self.frames.clone()  # the last step handed this one out as info["frames"]
         for name in self._BUFFERS:
             if getattr(self, name).shape != state[name].shape:
                 raise ValueError(f"env {name} {tuple(state[name].shape)} does not fit this env's "

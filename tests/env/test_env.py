@@ -273,6 +273,27 @@ def test_env_starts_at_the_episode_state_and_ends_a_limp_fall(deepmimic_dataset)
         assert falls == 1 and torch.isfinite(reward).all()
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_steps_frames_and_fallen_start_stay_as_handed_out_through_later_resets(deepmimic_dataset, compiled):
+    """info["frames"] is the step's own tensor (not a copy) and fallen_start a copy: neither changes when the env
+    later starts episodes (an auto-reset, start_episodes) or steps on, which write the env's buffers."""
+    walk = deepmimic_dataset.get("humanoid3d_walk")
+    with HumanoidVecEnv(1, FixedEpisodes(_episodes(walk, length=90)), EnvConfig(compiled=compiled)) as env:
+        env.reset()
+        limp = env.actions.from_dof(torch.zeros(1, 28))
+        _, _, _, info = env.step(limp)
+        frames, fallen_start = info["frames"], info["fallen_start"]
+        kept = frames.clone(), fallen_start.clone()
+        fallen = _episodes(walk, start=30, length=60)
+        fallen.fallen[:] = True
+        env.start_episodes(torch.tensor([0]), fallen)
+        assert env.fallen_start.all() and not (env.frames - frames).abs().max() < 1e-3  # the buffers changed
+        for _ in range(89):  # limp from a walk: it falls, ends and resets
+            if env.step(limp)[2].any():
+                break
+        assert torch.equal(frames, kept[0]) and torch.equal(fallen_start, kept[1])
+
+
 @pytest.mark.parametrize("solver", ["batched", "bullet"])
 def test_the_energy_cost_uses_the_applied_torques_where_the_physics_knows_them(deepmimic_dataset, solver):
     """Under the batched stable PD the energy's |tau|_1 is the world's applied torque (mhc.sim.world); under

@@ -93,6 +93,20 @@ def test_the_kernel_equals_after_physics_under_each_mask_preset(recorded, preset
     assert (got["r_height"] < 1.0).any() or preset_mask(preset)[LAYOUT.channel("root_pos").slice][2] == 0
 
 
+def test_the_unchecked_entry_with_tick_advances_the_clock_then_reads_the_new_frame(recorded):
+    """tick (the env's step): every t one on, in place, and the outputs those of the checked entry at t + 1."""
+    inputs = recorded[4]
+    ahead = {**inputs, "t": inputs["t"] + 1}
+    arrays = [x.contiguous().numpy() for x in (*inputs["state"], inputs["contacts"], inputs["directive"],
+              inputs["mask"], inputs["t"].clone(), inputs["action"], inputs["prev_action"],
+              inputs["terminate_on_fall"], inputs["torque"])]  # fmt: skip
+    got = step_kernel.after_physics_of_arrays(arrays, tick=True)
+    assert np.array_equal(arrays[9], ahead["t"].numpy())
+    expected = _kernel(ahead)
+    for name, value in expected.items():
+        assert torch.equal(got[name], value), name
+
+
 def test_a_blown_up_env_takes_the_directive_frame_and_no_torque(recorded):
     inputs = dict(recorded[3])
     state = tuple(v.clone() for v in inputs["state"])
