@@ -38,21 +38,29 @@ def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, 
     return shapes
 
 
-def _write(arrays: dict, rows: slice, outputs: dict[str, torch.Tensor]) -> None:
-    for name, tensor in outputs.items():
-        arrays[name][rows] = tensor.numpy()
+class _Rows:
+    """A worker's rows of the shared arrays, as views made once (a step writes all of them: after the physics each
+    lookup and slice of a view cost a few us)."""
+
+    def __init__(self, arrays: dict, rows: slice):
+        self.views = {name: array[rows] for name, array in arrays.items()}
+        self.info = [name for name in arrays if name not in ("obs", "reward", "done", "final_obs", "action")]
+        self.action = torch.from_numpy(self.views["action"])  # the caller writes each step's actions here
 
 
-def _serve(env: HumanoidVecEnv, arrays: dict, rows: slice, command: str, argument):
+def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
     """Run one command on this worker's env; returns what goes back to the caller."""
+    views = mine.views
     if command == "reset":
-        _write(arrays, rows, {"obs": env.reset()})
+        views["obs"][:] = env.reset().numpy()
     elif command == "step":
-        obs, reward, done, info = env.step(torch.from_numpy(arrays["action"][rows]))
-        final_obs = info.pop("final_obs")  # obs itself but where an episode ended: only those rows are written
-        _write(arrays, rows, {"obs": obs, "reward": reward, "done": done, **{k: info[k] for k in arrays if k in info}})
-        ended = np.flatnonzero(done.numpy())
-        arrays["final_obs"][rows][ended] = final_obs.numpy()[ended]
+        obs, reward, done, info = env.step(mine.action)
+        views["obs"][:], views["reward"][:], views["done"][:] = obs.numpy(), reward.numpy(), done.numpy()
+        for name in mine.info:
+            views[name][:] = info[name].numpy()
+        ended = np.flatnonzero(views["done"])  # final_obs: obs itself but where an episode ended, only those rows
+        if len(ended):
+            views["final_obs"][ended] = info["final_obs"].numpy()[ended]
     elif command == "state_dict":
         return env.state_dict(argument)
     elif command == "load_state_dict":
@@ -72,6 +80,7 @@ def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, 
         shared.close()
         return
     conn.send(None)
+    mine = _Rows(shared.arrays, rows)
     deferred = None  # an error of the work done ahead, reported with the next command's reply
     try:
         while True:
@@ -83,7 +92,7 @@ def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, 
                 deferred = None
                 continue
             try:
-                conn.send((None, _serve(env, shared.arrays, rows, command, argument)))
+                conn.send((None, _serve(env, mine, command, argument)))
             except Exception as error:  # report, keep serving: the caller decides
                 conn.send((f"{type(error).__name__}: {error}", None))
                 continue
@@ -95,6 +104,7 @@ def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, 
                     deferred = f"{type(error).__name__}: {error}"
     finally:
         env.close()
+        del mine  # its views pin the shared block, which close() would then refuse to release
         shared.close()
 
 
@@ -110,6 +120,9 @@ class ShardedVecEnv:
         self.num_envs, self.config = num_envs, config
         self.observation_size = HumanoidVecEnv.observation_size_for(config)
         self.shared = SharedArrays(_shapes(num_envs, self.observation_size))
+        # what a step copies out (final_obs only where an episode ended), listed once
+        self._outputs = [(name, self.shared.arrays[name]) for name in step_outputs(self.observation_size)
+                         if name != "final_obs"]  # fmt: skip
         self.rows = split_rows(num_envs, workers)
         self.procs, self.conns, self._blowups = [], [], [0] * workers
         for rows, source in zip(self.rows, sources, strict=True):
@@ -152,7 +165,7 @@ class ShardedVecEnv:
         self.shared.arrays["action"][:] = checked_actions(action, self.num_envs).numpy()  # checked here: a worker's
         # error would name only its own rows
         self._blowups = self._run("step")
-        info = {name: self._read(name) for name in step_outputs(self.observation_size) if name != "final_obs"}
+        info = {name: torch.from_numpy(array.copy()) for name, array in self._outputs}
         obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")
         info["final_obs"] = self._final_obs(obs, done)
         info["blowups"] = self.blowups
