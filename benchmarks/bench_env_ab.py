@@ -7,14 +7,15 @@ machine's state (P = 1, N = 64 against the settled loop: 0.78 one day, 0.84-0.92
 a change to the env is measured this way.
 
 Both envs step uniform random actions with episodes from their own package's M+ sampler (the same seeds) over
-this checkout's embedded DeepMimic dataset. mode "in-process" (one HumanoidVecEnv of N envs, against one bare loop)
-or "sharded" (a ShardedVecEnv of 2 workers x N, against two bare loops side by side, per core). Prints the medians
+this checkout's embedded DeepMimic dataset. mode "in-process" (one HumanoidVecEnv of N envs, against one bare loop),
+"sharded" (a ShardedVecEnv of 2 workers x N, against two bare loops side by side, per core) or "physics" (a
+HumanoidVecEnv of 2 x N envs whose PyBullet runs in 2 physics workers, against the same two loops). Prints the medians
 over the slices of this / before, this / bare and before / bare.
 
 The env built (and run) first in a process runs slower: the same code against itself gave this / before 0.949
 built first and 1.014-1.024 built second (in-process, N = 64). So by default (--order both) the comparison runs
 twice, in two processes, each env first once, and prints both and their geometric mean.
-usage: python benchmarks/bench_env_ab.py [--against REV] [--mode in-process|sharded] [--n 64] [--seconds 10]
+usage: python benchmarks/bench_env_ab.py [--against REV] [--mode in-process|sharded|physics] [--n 64] [--seconds 10]
        [--order both|this-first|before-first]
 example: python benchmarks/bench_env_ab.py --against HEAD~2 --mode sharded   (~3 min)
 """
@@ -76,7 +77,8 @@ def build_env(package: dict, dataset, mode: str, n: int):
     config = package["vec_env"].EnvConfig(compiled=True)
     if mode == "sharded":
         return package["sharded"].ShardedVecEnv(2 * n, samplers, config)
-    return package["vec_env"].HumanoidVecEnv(n, samplers[0], config)
+    return package["vec_env"].HumanoidVecEnv(2 * n if mode == "physics" else n, samplers[0], config,
+                                             workers=2 if mode == "physics" else 1)  # fmt: skip
 
 
 ORDERS = ("both", "this-first", "before-first")
@@ -99,8 +101,8 @@ def both_orders(argv: list[str]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--against", default="HEAD", help="the commit to compare with (default HEAD)")
-    parser.add_argument("--mode", default="in-process", choices=("in-process", "sharded"))
-    parser.add_argument("--n", type=int, default=64, help="envs (per worker when sharded)")
+    parser.add_argument("--mode", default="in-process", choices=("in-process", "sharded", "physics"))
+    parser.add_argument("--n", type=int, default=64, help="envs (per worker in the modes over 2 workers)")
     parser.add_argument("--seconds", type=float, default=10.0, help="seconds of each, in 0.5 s slices")
     parser.add_argument("--order", default="both", choices=ORDERS, help="which env is built and run first")
     args = parser.parse_args()
@@ -114,7 +116,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         export_package(args.against, Path(scratch))
         sys.path.insert(0, scratch)  # spawned workers get this path too
-        workers = 2 if args.mode == "sharded" else 1
+        workers = 1 if args.mode == "in-process" else 2
         mplus = MPlus(dataset, build_pairs(dataset, 64))
         bare_physics = PhysicsConfig(stable_pd_solver="bullet")
         replay = (args.n, pickle.dumps(EpisodeSampler(mplus, p_fallen=0.0, seed=0)), EnvConfig(physics=bare_physics))
