@@ -13,7 +13,7 @@ from dataclasses import fields
 import numpy as np
 
 from mhc.humanoid import spec
-from mhc.ipc import SharedArrays, WorkerError, exchange, spawn_worker, split_rows, stop_workers
+from mhc.ipc import SharedArrays, WorkerError, exchange, receive, spawn_worker, split_rows, stop_workers
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state, pd_target_sources
 
 
@@ -78,7 +78,7 @@ def _worker_main(conn, shm_name: str, total: int, rows: slice, config: PhysicsCo
     world = BulletWorld(rows.stop - rows.start, config)
     try:
         while True:
-            command = conn.recv()
+            command = receive(conn)
             if command == "close":
                 break
             try:
