@@ -322,8 +322,7 @@ class HumanoidVecEnv:
             action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
             target_quat, targets = self.actions.to_pd_targets(action)
             targets = targets.double().numpy()
-        if not self.config.compiled:  # the compiled step's post-physics kernel advances the clock itself
-            self._views.t[:] += 1
+            self._views.t[:] += 1  # the compiled step's post-physics kernel advances the clock itself
         self.pool.step(targets)
         # the step's bookkeeping in numpy and numba: after the physics has evicted their code from the caches,
         # torch's small operations ran ~3x slower

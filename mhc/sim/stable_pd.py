@@ -16,7 +16,8 @@ PyBullet solves this inside each humanoid's setJointMotorControlMultiDofArray ca
 whole batch is one numba loop (the solve included), and the torques go out as one TORQUE_CONTROL command a humanoid.
 It needs the state before every substep: BulletWorld keeps the last read and re-reads what changed. Through
 PyBullet's C API (mhc.sim.bullet_api) a control step's substeps, reads, torques, sends and steps, are one compiled
-call (`substeps_of_arrays`; mhc.sim.world fuses the state read after it into the same call); else the world makes PyBullet's Python calls around `BatchedStablePD.torques`.
+call (`substeps_of_arrays`; mhc.sim.world fuses the state read after it into the same call); else the world
+makes PyBullet's Python calls around `BatchedStablePD.torques`.
 """
 
 from __future__ import annotations
@@ -121,8 +122,8 @@ def _stable_pd_many(parent, kind, pos_col, vel_col, joint_pos, joint_rot, axis, 
 
 
 @compiled_after(dynamics, bullet_api)
-def substeps_of_arrays(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, rows, tree, inertia, kp, kd,
-              effort, dt, base, positions, dof_vel, targets, torques, torque_l1, workspace):  # fmt: skip
+def substeps_of_arrays(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, rows, tree, inertia,
+                       kp, kd, effort, dt, base, positions, dof_vel, targets, torques, torque_l1, workspace):  # fmt: skip
     """`substeps` physics steps of every humanoid through PyBullet's C API (mhc.sim.bullet_api), each after stable
     PD toward targets (N, W) computed and sent: the state read before it where it is stale (fresh (N,): which rows
     of the raw state base, positions, dof_vel still hold PyBullet's; all are stale after a step). torque_l1 (N,):

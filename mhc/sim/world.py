@@ -191,7 +191,7 @@ class BulletWorld:
         # known under the batched stable PD (the torques it sends); NaN under PyBullet's own stable PD and the servo,
         # which report zero applied torque
         self.torque_l1 = np.full(n, np.nan)
-        self._step_read = None  # step_and_read's arguments, made on its first call
+        self._step_read = self._step_read_arguments()
 
     def _disable_cross_collisions(self) -> None:
         """Humanoids collide with the plane only: group 2 / mask 1 against the plane's group 1 / mask 2 (Bullet
@@ -469,6 +469,10 @@ class BulletWorld:
     def _no_state(self, row: int) -> RuntimeError:
         return RuntimeError(f"PyBullet gave no state of humanoid {row} (body {self._body_ids[row]})")
 
+    @staticmethod
+    def _no_contacts() -> RuntimeError:
+        return RuntimeError("PyBullet did not answer the request for the ground's contacts")
+
     def _api_columns(self) -> None:
         """Where each joint's positions and velocities sit in PyBullet's generalised q and u (the base first:
         7 and 6), for the C API's reads and sends."""
@@ -499,7 +503,7 @@ class BulletWorld:
             count = bullet_api.ground_contacts(self._calls.functions, self._calls.handle, self.plane, done, size,
                                                self._row_of_id, self._body_of_link, self._contact_info, out)  # fmt: skip
             if count < 0:
-                raise RuntimeError("PyBullet did not answer the request for the ground's contacts")
+                raise self._no_contacts()
             return out
         row_of, body_of_link = self._row_of_body, self.humanoids[0].body_of_link  # one model for all humanoids
         # one call for every contact of the plane (PyBullet reports the asked-for body as A): ~40 us at N = 16
@@ -515,24 +519,28 @@ class BulletWorld:
         (`_step_and_read`) where the step is one already (batched stable PD through the C API, contacts read through
         it); False, with nothing done, where not. As separate calls after the physics, whose work has evicted the
         callers' code from the caches, the read and the contacts cost ~12 and ~7 us at N = 1, most of it the calls'."""
-        if self._batched_pd is None or self._calls is None or self._calls.contacts is None:
+        if self._step_read is None:
             return False
-        if self._step_read is None:  # the world's own arrays: made once
-            before, after = self._batched_pd.substep_arguments(
-                self._calls, self._body_ids, self._q_cols, self._u_cols, (self._outs, self._stale_rows), self._raw,
-                self._raw_fresh, self._torques, self.torque_l1, self.config.substeps)  # fmt: skip
-            size, done = self._calls.contacts
-            self._step_read = (before, (*after, self._all_rows, self._base_com, self.offsets, self._joint_kinds,
-                                        self._joint_columns), (self.plane, done, size, self._row_of_id,
-                                        self._body_of_link, self._contact_info))  # fmt: skip
         before, reads, contact_reads = self._step_read
         failed = _step_and_read(*before, np.ascontiguousarray(targets, dtype=np.float64), *reads, *out.arrays(),
                                 *contact_reads, contacts)  # fmt: skip
         if failed > 0:
             raise self._no_state(failed - 1)
         if failed < 0:
-            raise RuntimeError("PyBullet did not answer the request for the ground's contacts")
+            raise self._no_contacts()
         return True
+
+    def _step_read_arguments(self) -> tuple | None:
+        """`_step_and_read`'s arguments around the targets and the caller's outputs, the world's own arrays (made
+        once); None where the step is not one compiled call (no batched stable PD, no C API, or no contact records)."""
+        if self._batched_pd is None or self._calls is None or self._calls.contacts is None:
+            return None
+        before, after = self._batched_pd.substep_arguments(
+            self._calls, self._body_ids, self._q_cols, self._u_cols, (self._outs, self._stale_rows), self._raw,
+            self._raw_fresh, self._torques, self.torque_l1, self.config.substeps)  # fmt: skip
+        size, done = self._calls.contacts
+        reads = (*after, self._all_rows, self._base_com, self.offsets, self._joint_kinds, self._joint_columns)
+        return before, reads, (self.plane, done, size, self._row_of_id, self._body_of_link, self._contact_info)
 
     def save_snapshot(self, path: str) -> None:
         """Write the whole physics state, contact caches included, to a .bullet file (for exact resume)."""
