@@ -69,15 +69,26 @@ def exchange(conns: list, procs: list, messages: list, role: str) -> list:
     """Send worker k messages[k], then wait for every reply (blocking: a polling caller takes a core from the
     workers); returns the replies in worker order. A worker gone meanwhile (killed, out of memory, crashed in C)
     is a WorkerError naming it and how it ended, not the pipe's BrokenPipeError or EOFError."""
+    send_all(conns, procs, messages, role)
+    return receive_all(conns, procs, role)
+
+
+def send_all(conns: list, procs: list, messages: list, role: str) -> None:
+    """Send worker k messages[k] (exchange's first half, for a caller that works while its workers do)."""
     for k, (conn, message) in enumerate(zip(conns, messages, strict=True)):
         try:
             conn.send(message)
         except _GONE:
             raise WorkerError(_gone(role, k, procs[k])) from None
+
+
+def receive_all(conns: list, procs: list, role: str, spin_seconds: float = 0.0) -> list:
+    """Every worker's reply, in worker order (exchange's second half); polling for up to spin_seconds each before
+    blocking (see receive), which suits a caller that has a core of its own."""
     replies = []
     for k, conn in enumerate(conns):
         try:
-            replies.append(conn.recv())
+            replies.append(receive(conn, spin_seconds))
         except _GONE:
             raise WorkerError(_gone(role, k, procs[k])) from None
     return replies

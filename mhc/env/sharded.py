@@ -1,12 +1,13 @@
-"""P whole envs in P worker processes, stepped as one: each worker runs a HumanoidVecEnv of its share of the
-envs, physics and env logic (FK, rewards, termination, resets, observations) together, with its own episode
-source, and writes its rows of every step output into one shared-memory block.
+"""P whole envs in P processes, stepped as one: each shard is a HumanoidVecEnv of its share of the envs, physics
+and env logic (FK, rewards, termination, resets, observations) together, with its own episode source, and writes
+its rows of every step output into one shared-memory block. Shard 0 runs in the caller's process by default, the
+others in worker processes.
 
 Compared with HumanoidVecEnv(workers=P), where the workers run only PyBullet and the caller runs the env logic of
 all envs after the physics, the env logic here runs in parallel on the workers' cores instead of serially in the
-caller (see docs/architecture.md for the figures). The price: one episode source per worker (for training,
-samplers with their own seeds), and the dataset held once per worker. Per-env settings apply per worker: with
-no_termination_fraction, the last envs of each worker never end on a fall.
+caller (see docs/architecture.md for the figures). The price: one episode source per shard (for training,
+samplers with their own seeds), and the dataset held once per worker process. Per-env settings apply per shard:
+with no_termination_fraction, the last envs of each shard never end on a fall.
 """
 
 from __future__ import annotations
@@ -19,11 +20,13 @@ import torch
 from mhc.env.actions import checked_actions
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
 from mhc.ipc import (
+    SPIN_SECONDS,
     SharedArrays,
     WorkerError,
-    exchange,
     first_start_failure,
     receive,
+    receive_all,
+    send_all,
     spawn_worker,
     split_rows,
     stop_workers,
@@ -109,29 +112,43 @@ def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, 
 
 
 class ShardedVecEnv:
-    """num_envs envs split over len(sources) worker processes; worker k samples its episodes from sources[k].
+    """num_envs envs split into len(sources) shards; shard k samples its episodes from sources[k].
+
+    With caller_shard (the default), shard 0 runs here, stepped while the workers step theirs: P shards take P
+    processes, one a core, instead of P workers and a caller that waits on them (at 2 x 1 envs the caller's
+    turnaround was a third of a step, and a third process on two cores slowed the workers' steps). Its env uses
+    sources[0] itself, so its dataset is not copied either; the workers get pickled copies of theirs.
 
     step and reset have HumanoidVecEnv's signature and return fresh tensors (copies out of the shared block)."""
 
-    def __init__(self, num_envs: int, sources: list, config: EnvConfig = EnvConfig()):
-        workers = len(sources)
-        if workers < 1 or num_envs < workers:
-            raise ValueError(f"need at least one env per worker: {num_envs} envs, {workers} workers")
+    def __init__(self, num_envs: int, sources: list, config: EnvConfig = EnvConfig(), caller_shard: bool = True):
+        shards = len(sources)
+        if shards < 1 or num_envs < shards:
+            raise ValueError(f"need at least one env per worker: {num_envs} envs, {shards} workers")
         self.num_envs, self.config = num_envs, config
         self.observation_size = HumanoidVecEnv.observation_size_for(config)
         self.shared = SharedArrays(_shapes(num_envs, self.observation_size))
         # what a step copies out (final_obs only where an episode ended), listed once
         self._outputs = [(name, self.shared.arrays[name]) for name in step_outputs(self.observation_size)
                          if name != "final_obs"]  # fmt: skip
-        self.rows = split_rows(num_envs, workers)
-        self.procs, self.conns, self._blowups = [], [], [0] * workers
-        for rows, source in zip(self.rows, sources, strict=True):
+        self.rows = split_rows(num_envs, shards)
+        self.local, self._local_rows = None, None  # shard 0's env and rows, where it runs here
+        self.procs, self.conns, self._blowups = [], [], [0] * shards
+        first_worker = 1 if caller_shard else 0
+        for rows, source in zip(self.rows[first_worker:], sources[first_worker:], strict=True):
             # plain pickle: multiprocessing's own would pass tensors as shared file descriptors, which breaks on
             # empty storages and ties the worker's dataset to the caller's lifetime
             proc, conn = spawn_worker(_worker_main, self.shared.name, self.shared.shapes, rows, pickle.dumps(source),
                                       config)  # fmt: skip
             self.procs.append(proc)
             self.conns.append(conn)
+        try:
+            if caller_shard:  # built while the workers build theirs
+                self.local = HumanoidVecEnv(self.rows[0].stop, sources[0], config)
+                self._local_rows = _Rows(self.shared.arrays, self.rows[0])
+        except BaseException:
+            self.close()
+            raise
         failure = first_start_failure(self.conns, self.procs, "env worker")
         if failure is not None:
             self.close()
@@ -143,13 +160,23 @@ class ShardedVecEnv:
         return sum(self._blowups)
 
     def _run(self, command: str, arguments: list | None = None) -> list:
-        """Send a command to every worker (with one argument each) and wait for all of them."""
-        arguments = arguments or [None] * len(self.conns)
+        """Run a command on every shard (with one argument each): sent to the workers, run on the caller's shard
+        meanwhile, then every worker waited for; returns the results in shard order."""
+        arguments = arguments or [None] * len(self.rows)
         messages = [(command, argument) for argument in arguments]
-        replies = exchange(self.conns, self.procs, messages, "env worker")
-        failed = [error for error, _ in replies if error is not None]
+        local = self.local is not None
+        send_all(self.conns, self.procs, messages[local:], "env worker")
+        replies = []
+        if local:
+            try:
+                replies.append((None, _serve(self.local, self._local_rows, command, arguments[0])))
+            except Exception as error:  # noqa: BLE001 (reported as a worker's would be, once all have replied)
+                replies.append((f"{type(error).__name__}: {error}", None))
+        # the caller polls only while it has a core of its own (its shard's), else it would take one from a worker
+        replies += receive_all(self.conns, self.procs, "env worker", SPIN_SECONDS if local else 0.0)
+        failed = [(k, error) for k, (error, _) in enumerate(replies) if error is not None]
         if failed:
-            raise WorkerError(f"env worker failed: {failed[0]}")
+            raise WorkerError(f"env shard {failed[0][0]} failed: {failed[0][1]}")
         return [result for _, result in replies]
 
     def _read(self, name: str) -> torch.Tensor:
@@ -185,20 +212,21 @@ class ShardedVecEnv:
     # -- snapshots (exact resume) --------------------------------------------------------------------------
 
     def state_dict(self, scratch_prefix: str) -> dict:
-        """Every worker's env state; "physics" lists the workers' world snapshots (each worker's env runs its
-        world in its own process: one snapshot each), in worker order."""
-        shards = self._run("state_dict", [f"{scratch_prefix}.shard{k}" for k in range(len(self.conns))])
+        """Every shard's env state; "physics" lists the shards' world snapshots (each shard's env runs its world
+        in its own process: one snapshot each), in shard order."""
+        shards = self._run("state_dict", [f"{scratch_prefix}.shard{k}" for k in range(len(self.rows))])
         physics = [blob for shard in shards for blob in shard["physics"]]
         return {"physics": physics, "shards": [{k: v for k, v in s.items() if k != "physics"} for s in shards]}
 
     def load_state_dict(self, state: dict, scratch_prefix: str) -> None:
-        """Restore a state_dict of a ShardedVecEnv with the same num_envs, workers and config."""
+        """Restore a state_dict of a ShardedVecEnv with the same num_envs, shards and config (the caller's shard
+        or not: a shard's state is the same wherever it runs)."""
         shards = state.get("shards")
-        if shards is None or len(shards) != len(self.conns):
+        if shards is None or len(shards) != len(self.rows):
             found = "none" if shards is None else len(shards)
-            raise ValueError(f"snapshot of {found} env workers, this env has {len(self.conns)}")
+            raise ValueError(f"snapshot of {found} env shards, this env has {len(self.rows)}")
         if len(state["physics"]) != len(shards):
-            raise ValueError(f"snapshot of {len(shards)} env workers holds {len(state['physics'])} world snapshots")
+            raise ValueError(f"snapshot of {len(shards)} env shards holds {len(state['physics'])} world snapshots")
         arguments = [({**shard, "physics": [blob]}, f"{scratch_prefix}.shard{k}")
                      for k, (shard, blob) in enumerate(zip(shards, state["physics"], strict=True))]  # fmt: skip
         self._blowups = self._run("load_state_dict", arguments)
@@ -207,6 +235,9 @@ class ShardedVecEnv:
         """Stop the workers and free the shared memory."""
         stop_workers(self.conns, self.procs, ("close", None), timeout=10)
         self.procs, self.conns = [], []
+        if self.local is not None:
+            self.local.close()
+            self.local, self._local_rows = None, None  # the rows' views pin the shared block
         if self.shared is not None:
             self.shared.close()
             self.shared = None

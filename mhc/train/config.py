@@ -38,7 +38,9 @@ class EnvSection:
     ("batched": all humanoids in one compiled call, the energy cost from the applied torques; "bullet": PyBullet's
     call per humanoid, the same physics within 1e-9, the energy from the PD-law estimate); compiled: the env's
     compiled kernels (EnvConfig.compiled: the action map, the post-physics work and the observations as numba
-    loops; a checkpoint written before the key loads with them off, as it ran)."""
+    loops; a checkpoint written before the key loads with them off, as it ran); caller_shard: with workers > 1,
+    the trainer's process steps one worker's share of the envs itself (mhc.env.sharded; the results are the same
+    either way)."""
 
     envs_per_worker: int = 32
     workers: int = 1
@@ -54,6 +56,7 @@ class EnvSection:
     stable_pd_solver: str = "batched"
     solver_iterations: int = 10
     compiled: bool = True
+    caller_shard: bool = True
 
     def physics(self) -> PhysicsConfig:
         """The physics settings of this env section."""

@@ -139,7 +139,7 @@ class Trainer:
         if c.env.workers == 1:
             self.env = HumanoidVecEnv(c.num_envs, samplers[0], env_config)
         else:  # whole envs in the workers: their env logic runs in parallel (see mhc.env.sharded)
-            self.env = ShardedVecEnv(c.num_envs, samplers, env_config)
+            self.env = ShardedVecEnv(c.num_envs, samplers, env_config, c.env.caller_shard)
 
     def _fallen_bank(self) -> torch.Tensor:
         c = self.config.data

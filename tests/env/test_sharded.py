@@ -43,11 +43,14 @@ def _outputs(step_result) -> dict[str, torch.Tensor]:
     return {"obs": obs, "reward": reward, "done": done, **{k: v for k, v in info.items() if k != "blowups"}}
 
 
-def test_sharded_env_equals_its_shards_run_in_process(deepmimic_dataset):
-    """Two workers of 3 envs against two in-process envs of 3 with the same samplers: every output equal, over
-    enough random-action steps that envs fall and reset from their own samplers."""
+@pytest.mark.parametrize("caller_shard", [True, False])
+def test_sharded_env_equals_its_shards_run_in_process(deepmimic_dataset, caller_shard):
+    """Two shards of 3 envs (the first in this process, or both in workers) against two in-process envs of 3 with
+    the same samplers: every output equal, over enough random-action steps that envs fall and reset from their
+    own samplers."""
     actions = _actions(30, 6)
-    with ShardedVecEnv(6, _samplers(deepmimic_dataset, 2), CONFIG) as sharded:
+    with ShardedVecEnv(6, _samplers(deepmimic_dataset, 2), CONFIG, caller_shard) as sharded:
+        assert len(sharded.procs) == (1 if caller_shard else 2)
         got_reset = sharded.reset()
         got = [_outputs(sharded.step(a)) for a in actions]
         blowups = sharded.blowups
@@ -77,7 +80,8 @@ def test_sharded_env_resumes_exactly_from_its_state_dict(deepmimic_dataset, tmp_
         state = env.state_dict(str(tmp_path / "snap"))
         assert len(state["physics"]) == 2 and all(isinstance(b, bytes) for b in state["physics"])
         straight = [_outputs(env.step(a)) for a in actions[8:]]
-    with ShardedVecEnv(4, _samplers(deepmimic_dataset, 2), CONFIG) as resumed:
+    # restored with both shards in workers: a shard's state is the same wherever it ran
+    with ShardedVecEnv(4, _samplers(deepmimic_dataset, 2), CONFIG, caller_shard=False) as resumed:
         resumed.reset()
         resumed.step(actions[0])  # diverge first, so the restore has to overwrite everything
         resumed.load_state_dict(state, str(tmp_path / "load"))
@@ -92,26 +96,29 @@ def test_sharded_env_reports_worker_errors_and_bad_snapshots(deepmimic_dataset, 
         ShardedVecEnv(1, _samplers(deepmimic_dataset, 2), CONFIG)
     short = EnvConfig(episode_length=60)  # the samplers make 120-frame directives
     with ShardedVecEnv(2, _samplers(deepmimic_dataset, 2), short) as env:
-        with pytest.raises(RuntimeError, match="env worker failed: ValueError: directive of 120 frames"):
+        with pytest.raises(RuntimeError, match="env shard 0 failed: ValueError: directive of 120 frames"):
             env.reset()
         nan = torch.zeros(2, 28)
         nan[1, 0] = float("nan")  # refused in the caller, naming the env among all the workers' envs
         with pytest.raises(ValueError, match="actions of env 1 are not finite"):
             env.step(nan)
-        with pytest.raises(ValueError, match="snapshot of 3 env workers, this env has 2"):
+        with pytest.raises(ValueError, match="snapshot of 3 env shards, this env has 2"):
             env.load_state_dict({"shards": [{}, {}, {}], "physics": []}, str(tmp_path / "x"))
 
 
 def test_a_failure_in_the_work_done_between_steps_comes_back_with_the_next_reply(deepmimic_dataset):
     """The workers write directive chunks ahead between steps (prepare_ahead): a source that fails there comes
     back as one clear error with the next step, and the worker stays up to report it (here after the first step,
-    the step that needs the chunk itself being the second)."""
+    the step that needs the chunk itself being the second). Only shard 1's source fails: shard 0 runs in this
+    process, which writes its chunks inside its steps."""
     mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
-    sources = [_FramesFailAfterHead(mplus, 120, (60, 90), p_fallen=0.0, seed=s) for s in shard_seeds(5, 2)]
+    seeds = shard_seeds(5, 2)
+    sources = [EpisodeSampler(mplus, 120, (60, 90), p_fallen=0.0, seed=seeds[0]),
+               _FramesFailAfterHead(mplus, 120, (60, 90), p_fallen=0.0, seed=seeds[1])]  # fmt: skip
     config = EnvConfig(episode_length=120, early_termination=False, head_frames=12, chunk_frames=16)
     with ShardedVecEnv(2, sources, config) as env:
         env.reset()
-        with pytest.raises(RuntimeError, match=r"env worker failed: OSError: frames 12\.\.28 unreadable"):
+        with pytest.raises(RuntimeError, match=r"env shard 1 failed: OSError: frames 12\.\.28 unreadable"):
             for action in _actions(12, 2):
                 env.step(action)
 
@@ -129,7 +136,7 @@ def test_a_worker_that_dies_while_building_its_env_is_named_with_how_it_ended(de
     with pytest.raises(WorkerError) as caught:
         ShardedVecEnv(2, sources, CONFIG)
     message = str(caught.value)
-    assert re.fullmatch(r"env worker failed to start: env worker 1 \(pid \d+\) exited with code 7 before it was "
+    assert re.fullmatch(r"env worker failed to start: env worker 0 \(pid \d+\) exited with code 7 before it was "
                         r"ready", message), message  # fmt: skip
 
 
@@ -146,8 +153,9 @@ def test_a_killed_worker_is_one_clear_error_naming_it(deepmimic_dataset, kind):
     with env:
         env.reset()
         env.step(torch.zeros(2, 28))
-        os.kill(procs[1].pid, signal.SIGKILL)
-        procs[1].join(timeout=10)
-        message = rf"^{role} 1 \(pid {procs[1].pid}\) was killed by SIGKILL \(out of memory\?\)$"
+        last = len(procs) - 1  # the sharded env's shard 0 runs here: one worker
+        os.kill(procs[last].pid, signal.SIGKILL)
+        procs[last].join(timeout=10)
+        message = rf"^{role} {last} \(pid {procs[last].pid}\) was killed by SIGKILL \(out of memory\?\)$"
         with pytest.raises(WorkerError, match=message):
             env.step(torch.zeros(2, 28))
