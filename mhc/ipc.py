@@ -1,6 +1,7 @@
 """Worker processes' plumbing: named numpy arrays over one shared-memory block (created by a parent process,
-attached by its workers), a command receive that stays awake through short gaps, and the caller's exchange with
-its workers, which names a worker that died instead of passing on its pipe's error."""
+attached by its workers), a command receive that stays awake through short gaps, the caller's exchange with
+its workers, which names a worker that died instead of passing on its pipe's error, and a doorbell (two
+semaphores) for commands whose data is all in shared memory."""
 
 from __future__ import annotations
 
@@ -69,29 +70,41 @@ def exchange(conns: list, procs: list, messages: list, role: str) -> list:
     """Send worker k messages[k], then wait for every reply (blocking: a polling caller takes a core from the
     workers); returns the replies in worker order. A worker gone meanwhile (killed, out of memory, crashed in C)
     is a WorkerError naming it and how it ended, not the pipe's BrokenPipeError or EOFError."""
-    send_all(conns, procs, messages, role)
-    return receive_all(conns, procs, role)
-
-
-def send_all(conns: list, procs: list, messages: list, role: str) -> None:
-    """Send worker k messages[k] (exchange's first half, for a caller that works while its workers do)."""
     for k, (conn, message) in enumerate(zip(conns, messages, strict=True)):
-        try:
-            conn.send(message)
-        except _GONE:
-            raise WorkerError(_gone(role, k, procs[k])) from None
+        _send(conn, message, role, k, procs[k])
+    return [_recv(conn, role, k, procs[k]) for k, conn in enumerate(conns)]
 
 
-def receive_all(conns: list, procs: list, role: str, spin_seconds: float = 0.0) -> list:
-    """Every worker's reply, in worker order (exchange's second half); polling for up to spin_seconds each before
-    blocking (see receive), which suits a caller that has a core of its own."""
+def ring_all(bells: list, conns: list, procs: list, messages: list, role: str) -> None:
+    """Ring worker k's doorbell for messages[k], sent through its pipe after the ring unless it is None (a
+    command whose data is all in shared memory)."""
+    for k, (bell, conn, message) in enumerate(zip(bells, conns, messages, strict=True)):
+        bell.ring(message is not None)
+        if message is not None:
+            _send(conn, message, role, k, procs[k])
+
+
+def await_all(bells: list, conns: list, procs: list, role: str, spin_seconds: float) -> list:
+    """Every worker's reply to a ring_all, in worker order: the pipe message that followed its ring, or None."""
     replies = []
-    for k, conn in enumerate(conns):
-        try:
-            replies.append(receive(conn, spin_seconds))
-        except _GONE:
-            raise WorkerError(_gone(role, k, procs[k])) from None
+    for k, (bell, conn) in enumerate(zip(bells, conns, strict=True)):
+        follows = bell.wait_done(procs[k], role, k, spin_seconds)
+        replies.append(_recv(conn, role, k, procs[k]) if follows else None)
     return replies
+
+
+def _send(conn, message, role: str, k: int, proc) -> None:
+    try:
+        conn.send(message)
+    except _GONE:
+        raise WorkerError(_gone(role, k, proc)) from None
+
+
+def _recv(conn, role: str, k: int, proc):
+    try:
+        return conn.recv()
+    except _GONE:
+        raise WorkerError(_gone(role, k, proc)) from None
 
 
 def first_start_failure(conns: list, procs: list, role: str) -> str | None:
@@ -122,9 +135,12 @@ def _gone(role: str, k: int, proc) -> str:
     return f"{role} {k} (pid {proc.pid}) {how}"
 
 
-def stop_workers(conns: list, procs: list, message, timeout: float) -> None:
-    """Send each worker its close message, wait up to `timeout` s for each, and terminate the ones still alive."""
-    for conn in conns:
+def stop_workers(conns: list, procs: list, message, timeout: float, bells: list | None = None) -> None:
+    """Send each worker its close message (after a ring of its doorbell, where it has one), wait up to `timeout`
+    s for each, and terminate the ones still alive."""
+    for k, conn in enumerate(conns):
+        if bells is not None:
+            bells[k].ring(True)
         try:
             conn.send(message)
         except (BrokenPipeError, OSError):
@@ -154,3 +170,77 @@ def receive(conn, spin_seconds: float = SPIN_SECONDS):
             break
         os.sched_yield()
     return conn.recv()
+
+
+class Doorbell:
+    """A caller's doorbell to one worker: `go` rung (released) for each command, `done` for each reply, with two
+    words beside them: whether a pipe message follows the ring, and `count`, a number the worker leaves with its
+    reply. A command whose data is all in shared memory (an env's step) then needs no pipe message: a rung
+    semaphore is taken without a system call, where a pipe's send and receive took 20-45 us each at 2 x 1 envs,
+    ~90 us of a 490 us cycle. Other commands and replies that carry something go through the pipe, sent after
+    the ring, so that a message larger than the pipe's buffer streams to a reader that is already reading.
+    Semaphores order memory: what one side wrote before its ring is what the other reads after its wait."""
+
+    def __init__(self, ctx=None):
+        ctx = ctx or mp.get_context("spawn")
+        self.go, self.done = ctx.Semaphore(0), ctx.Semaphore(0)
+        self.follows, self.count = ctx.RawArray("b", 2), ctx.RawValue("q", 0)  # follows: to the worker, back
+        self._pending = False  # the worker's side: a ring taken by rung() and not yet waited for
+
+    # -- the caller's side
+
+    def ring(self, message_follows: bool) -> None:
+        self.follows[0] = message_follows
+        self.go.release()
+
+    def wait_done(self, proc, role: str, k: int, spin_seconds: float) -> bool:
+        """Wait for worker k's reply (polling for up to spin_seconds, see receive); returns whether a pipe
+        message follows it. A WorkerError naming the worker when its process ends first."""
+        if not _take(self.done, spin_seconds, proc.is_alive):
+            raise WorkerError(_gone(role, k, proc))
+        return bool(self.follows[1])
+
+    # -- the worker's side
+
+    def wait_go(self, spin_seconds: float = SPIN_SECONDS) -> bool | None:
+        """Wait for the next ring; returns whether a pipe message follows it, None when the caller's process
+        is gone (the worker's parent changed)."""
+        if not self._pending:
+            parent = os.getppid()
+            if not _take(self.go, spin_seconds, lambda: os.getppid() == parent):
+                return None
+        self._pending = False
+        return bool(self.follows[0])
+
+    def rung(self) -> bool:
+        """Whether the next command has come, without waiting (the ring is kept for wait_go)."""
+        self._pending = self._pending or self.go.acquire(False)
+        return self._pending
+
+    def reply(self, count: int, message_follows: bool) -> None:
+        self.count.value = count
+        self.follows[1] = message_follows
+        self.done.release()
+
+    def __getstate__(self):  # to the worker as it is spawned: the semaphores and the words, not the flag
+        return self.go, self.done, self.follows, self.count
+
+    def __setstate__(self, state):
+        self.go, self.done, self.follows, self.count = state
+        self._pending = False
+
+
+def _take(semaphore, spin_seconds: float, alive, slice_seconds: float = 0.1) -> bool:
+    """Acquire semaphore: polling (yielding the core) for up to spin_seconds, then blocking in slices, checking
+    alive() between them; False when alive() turns false first."""
+    if semaphore.acquire(False):
+        return True
+    deadline = time.perf_counter() + spin_seconds
+    while time.perf_counter() < deadline:
+        os.sched_yield()
+        if semaphore.acquire(False):
+            return True
+    while not semaphore.acquire(timeout=slice_seconds):
+        if not alive():
+            return semaphore.acquire(False)  # a last reply may have come just before the end
+    return True

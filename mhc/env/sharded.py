@@ -21,12 +21,12 @@ from mhc.env.actions import checked_actions
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
 from mhc.ipc import (
     SPIN_SECONDS,
+    Doorbell,
     SharedArrays,
     WorkerError,
+    await_all,
     first_start_failure,
-    receive,
-    receive_all,
-    send_all,
+    ring_all,
     spawn_worker,
     split_rows,
     stop_workers,
@@ -52,7 +52,7 @@ class _Rows:
 
 
 def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
-    """Run one command on this worker's env; returns what goes back to the caller."""
+    """Run one command on this shard's env; returns its result (a state_dict's, None for the others)."""
     views = mine.views
     if command == "reset":
         views["obs"][:] = env.reset().numpy()
@@ -70,10 +70,23 @@ def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
         env.load_state_dict(*argument)
     else:
         raise ValueError(f"unknown command {command!r}")
-    return env.blowups
+    return None
 
 
-def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, config: EnvConfig) -> None:
+def _answer(env: HumanoidVecEnv, mine: _Rows, command: str, argument, deferred: str | None) -> tuple | None:
+    """Run a command; returns what goes back through the pipe: (error, None) for a failure (the work ahead's,
+    deferred, instead of running the command), (None, result) for a result, None when there is nothing to say."""
+    if deferred is not None:
+        return deferred, None
+    try:
+        result = _serve(env, mine, command, argument)
+    except Exception as error:  # noqa: BLE001 (reported, and the worker keeps serving: the caller decides)
+        return f"{type(error).__name__}: {error}", None
+    return None if result is None else (None, result)
+
+
+def _worker_main(conn, bell: Doorbell, shm_name: str, shapes: dict, rows: slice, source: bytes,
+                 config: EnvConfig) -> None:  # fmt: skip
     torch.set_num_threads(1)  # one core per worker: the env's tensors are small, more threads only contend
     shared = SharedArrays(shapes, shm_name)
     try:
@@ -86,23 +99,18 @@ def _worker_main(conn, shm_name: str, shapes: dict, rows: slice, source: bytes, 
     mine = _Rows(shared.arrays, rows)
     deferred = None  # an error of the work done ahead, reported with the next command's reply
     try:
-        while True:
-            command, argument = receive(conn)
+        while (follows := bell.wait_go()) is not None:
+            command, argument = conn.recv() if follows else ("step", None)  # a step's data is all in `shared`
             if command == "close":
                 break
-            if deferred is not None:
-                conn.send((deferred, None))
-                deferred = None
-                continue
-            try:
-                conn.send((None, _serve(env, mine, command, argument)))
-            except Exception as error:  # report, keep serving: the caller decides
-                conn.send((f"{type(error).__name__}: {error}", None))
-                continue
-            if command == "step":  # the caller is busy with the outputs: do what the next steps would wait for,
-                # until the next command comes
+            reply, deferred = _answer(env, mine, command, argument, deferred), None
+            bell.reply(env.blowups, reply is not None)
+            if reply is not None:
+                conn.send(reply)
+            elif command == "step":  # the caller is busy with the outputs: do what the next steps would wait
+                # for, until the next command comes
                 try:
-                    env.prepare_ahead(more=lambda: not conn.poll())
+                    env.prepare_ahead(more=lambda: not bell.rung())
                 except Exception as error:  # noqa: BLE001 (reported with the next reply, as a step's own errors are)
                     deferred = f"{type(error).__name__}: {error}"
     finally:
@@ -133,15 +141,17 @@ class ShardedVecEnv:
                          if name != "final_obs"]  # fmt: skip
         self.rows = split_rows(num_envs, shards)
         self.local, self._local_rows = None, None  # shard 0's env and rows, where it runs here
-        self.procs, self.conns, self._blowups = [], [], [0] * shards
+        self.procs, self.conns, self.bells, self._blowups = [], [], [], [0] * shards
         first_worker = 1 if caller_shard else 0
         for rows, source in zip(self.rows[first_worker:], sources[first_worker:], strict=True):
             # plain pickle: multiprocessing's own would pass tensors as shared file descriptors, which breaks on
             # empty storages and ties the worker's dataset to the caller's lifetime
-            proc, conn = spawn_worker(_worker_main, self.shared.name, self.shared.shapes, rows, pickle.dumps(source),
-                                      config)  # fmt: skip
+            bell = Doorbell()
+            proc, conn = spawn_worker(_worker_main, bell, self.shared.name, self.shared.shapes, rows,
+                                      pickle.dumps(source), config)  # fmt: skip
             self.procs.append(proc)
             self.conns.append(conn)
+            self.bells.append(bell)
         try:
             if caller_shard:  # built while the workers build theirs
                 self.local = HumanoidVecEnv(self.rows[0].stop, sources[0], config)
@@ -160,12 +170,13 @@ class ShardedVecEnv:
         return sum(self._blowups)
 
     def _run(self, command: str, arguments: list | None = None) -> list:
-        """Run a command on every shard (with one argument each): sent to the workers, run on the caller's shard
-        meanwhile, then every worker waited for; returns the results in shard order."""
+        """Run a command on every shard (with one argument each): the workers' doorbells rung (a step's data is
+        all in the shared block, so it goes without a pipe message), the caller's shard run meanwhile, then every
+        worker waited for; returns the results in shard order (a state_dict's, None for the others)."""
         arguments = arguments or [None] * len(self.rows)
-        messages = [(command, argument) for argument in arguments]
         local = self.local is not None
-        send_all(self.conns, self.procs, messages[local:], "env worker")
+        messages = [None if command == "step" else (command, argument) for argument in arguments[local:]]
+        ring_all(self.bells, self.conns, self.procs, messages, "env worker")
         replies = []
         if local:
             try:
@@ -173,7 +184,9 @@ class ShardedVecEnv:
             except Exception as error:  # noqa: BLE001 (reported as a worker's would be, once all have replied)
                 replies.append((f"{type(error).__name__}: {error}", None))
         # the caller polls only while it has a core of its own (its shard's), else it would take one from a worker
-        replies += receive_all(self.conns, self.procs, "env worker", SPIN_SECONDS if local else 0.0)
+        answers = await_all(self.bells, self.conns, self.procs, "env worker", SPIN_SECONDS if local else 0.0)
+        replies += [(None, None) if answer is None else answer for answer in answers]
+        self._blowups = ([self.local.blowups] if local else []) + [bell.count.value for bell in self.bells]
         failed = [(k, error) for k, (error, _) in enumerate(replies) if error is not None]
         if failed:
             raise WorkerError(f"env shard {failed[0][0]} failed: {failed[0][1]}")
@@ -184,14 +197,14 @@ class ShardedVecEnv:
 
     def reset(self) -> torch.Tensor:
         """Start a new episode in every env; returns the observations (N, O)."""
-        self._blowups = self._run("reset")
+        self._run("reset")
         return self._read("obs")
 
     def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """One control step of every env with actions (N, 28); see HumanoidVecEnv.step."""
         self.shared.arrays["action"][:] = checked_actions(action, self.num_envs).numpy()  # checked here: a worker's
         # error would name only its own rows
-        self._blowups = self._run("step")
+        self._run("step")
         info = {name: torch.from_numpy(array.copy()) for name, array in self._outputs}
         obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")
         info["final_obs"] = self._final_obs(obs, done)
@@ -229,12 +242,12 @@ class ShardedVecEnv:
             raise ValueError(f"snapshot of {len(shards)} env shards holds {len(state['physics'])} world snapshots")
         arguments = [({**shard, "physics": [blob]}, f"{scratch_prefix}.shard{k}")
                      for k, (shard, blob) in enumerate(zip(shards, state["physics"], strict=True))]  # fmt: skip
-        self._blowups = self._run("load_state_dict", arguments)
+        self._run("load_state_dict", arguments)
 
     def close(self) -> None:
         """Stop the workers and free the shared memory."""
-        stop_workers(self.conns, self.procs, ("close", None), timeout=10)
-        self.procs, self.conns = [], []
+        stop_workers(self.conns, self.procs, ("close", None), timeout=10, bells=self.bells)
+        self.procs, self.conns, self.bells = [], [], []
         if self.local is not None:
             self.local.close()
             self.local, self._local_rows = None, None  # the rows' views pin the shared block
