@@ -1,0 +1,76 @@
+"""mhc.ipc's doorbell against a real spawned worker: bare rings and rings with pipe messages both ways (one far
+larger than a pipe's buffer, which deadlocks if either side sends before its ring), data written in shared
+memory before a ring read after it, and a worker that dies while its caller waits named as it ended."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+
+import numpy as np
+import pytest
+
+from mhc.ipc import Doorbell, SharedArrays, WorkerError, await_all, ring_all, spawn_worker, stop_workers
+
+SHAPES = {"x": ((4,), np.int64)}
+
+
+def _doubler(conn, bell: Doorbell, shm_name: str) -> None:
+    """A bare ring: x doubled in place, count = x's sum. A message: echoed back reversed, with count = -1."""
+    shared = SharedArrays(SHAPES, shm_name)
+    try:
+        while (follows := bell.wait_go()) is not None:
+            if not follows:
+                shared.arrays["x"] *= 2
+                bell.reply(int(shared.arrays["x"].sum()), False)
+                continue
+            message = conn.recv()
+            if message == "close":
+                break
+            bell.reply(-1, True)
+            conn.send(message[::-1])
+    finally:
+        shared.close()
+
+
+@pytest.fixture
+def worker():
+    shared = SharedArrays(SHAPES)
+    bell = Doorbell()
+    proc, conn = spawn_worker(_doubler, bell, shared.name)
+    yield shared, bell, proc, conn
+    stop_workers([conn], [proc], "close", timeout=10, bells=[bell])
+    shared.close()
+
+
+def test_bare_rings_and_large_messages_go_both_ways(worker):
+    shared, bell, proc, conn = worker
+    shared.arrays["x"][:] = [1, 2, 3, 4]
+    for expected in (20, 40, 80):  # 10 doubled, written before each ring, read back after each reply
+        ring_all([bell], [conn], [proc], [None], "test worker")
+        assert await_all([bell], [conn], [proc], "test worker", spin_seconds=0.01) == [None]
+        assert bell.count.value == expected
+    assert shared.arrays["x"].tolist() == [8, 16, 24, 32]
+    big = bytes(range(256)) * 16384  # 4 MiB, sixty-four times a Linux pipe's buffer
+    replies = []
+
+    def exchange() -> None:
+        ring_all([bell], [conn], [proc], [big], "test worker")
+        replies.extend(await_all([bell], [conn], [proc], "test worker", spin_seconds=0.0))
+
+    thread = threading.Thread(target=exchange, daemon=True)  # a send before its ring would wait forever
+    thread.start()
+    thread.join(timeout=30)
+    assert not thread.is_alive(), "the exchange of a large message deadlocked"
+    assert replies == [big[::-1]]
+    assert bell.count.value == -1
+
+
+def test_a_worker_killed_while_its_caller_waits_is_named(worker):
+    shared, bell, proc, conn = worker
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.join(timeout=10)
+    ring_all([bell], [conn], [proc], [None], "test worker")
+    with pytest.raises(WorkerError, match=rf"^test worker 0 \(pid {proc.pid}\) was killed by SIGKILL"):
+        await_all([bell], [conn], [proc], "test worker", spin_seconds=0.0)
