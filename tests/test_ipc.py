@@ -68,7 +68,7 @@ def test_bare_rings_and_large_messages_go_both_ways(worker):
 
 
 def test_a_worker_killed_while_its_caller_waits_is_named(worker):
-    shared, bell, proc, conn = worker
+    _, bell, proc, conn = worker
     os.kill(proc.pid, signal.SIGKILL)
     proc.join(timeout=10)
     ring_all([bell], [conn], [proc], [None], "test worker")
