@@ -1,7 +1,7 @@
 """Worker processes' plumbing: named numpy arrays over one shared-memory block (created by a parent process,
-attached by its workers), a command receive that stays awake through short gaps, the caller's exchange with
-its workers, which names a worker that died instead of passing on its pipe's error, and a doorbell (two
-semaphores) for commands whose data is all in shared memory."""
+attached by its workers), and a doorbell per worker (two semaphores) that carries a command whose data is all in
+shared memory with no pipe message, and the rest with one; waits that stay awake through short gaps, and name a
+worker that died instead of passing on its pipe's error."""
 
 from __future__ import annotations
 
@@ -66,21 +66,13 @@ class WorkerError(RuntimeError):
 _GONE = (EOFError, OSError)  # a closed pipe: EOFError on receive, BrokenPipeError (an OSError) on send
 
 
-def exchange(conns: list, procs: list, messages: list, role: str) -> list:
-    """Send worker k messages[k], then wait for every reply (blocking: a polling caller takes a core from the
-    workers); returns the replies in worker order. A worker gone meanwhile (killed, out of memory, crashed in C)
-    is a WorkerError naming it and how it ended, not the pipe's BrokenPipeError or EOFError."""
-    for k, (conn, message) in enumerate(zip(conns, messages, strict=True)):
-        _send(conn, message, role, k, procs[k])
-    return [_recv(conn, role, k, procs[k]) for k, conn in enumerate(conns)]
-
-
 def ring_all(bells: list, conns: list, procs: list, messages: list, role: str) -> None:
-    """Ring worker k's doorbell for messages[k], sent through its pipe after the ring unless it is None (a
-    command whose data is all in shared memory)."""
+    """Ring worker k's doorbell for messages[k]: an int is the code of a command whose data is all in shared
+    memory (rung alone), anything else is sent through the pipe after the ring."""
     for k, (bell, conn, message) in enumerate(zip(bells, conns, messages, strict=True)):
-        bell.ring(message is not None)
-        if message is not None:
+        bare = isinstance(message, int)
+        bell.ring(message if bare else Doorbell.MESSAGE)
+        if not bare:
             _send(conn, message, role, k, procs[k])
 
 
@@ -140,7 +132,7 @@ def stop_workers(conns: list, procs: list, message, timeout: float, bells: list 
     s for each, and terminate the ones still alive."""
     for k, conn in enumerate(conns):
         if bells is not None:
-            bells[k].ring(True)
+            bells[k].ring(Doorbell.MESSAGE)
         try:
             conn.send(message)
         except (BrokenPipeError, OSError):
@@ -157,60 +149,48 @@ def split_rows(count: int, workers: int) -> list[slice]:
     return [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
 
 
-def receive(conn, spin_seconds: float = SPIN_SECONDS):
-    """conn.recv(), polling (and yielding the core) for up to spin_seconds before it blocks.
-
-    On this machine's virtual CPUs a process that blocks between short commands runs its next command ~1.4x
-    slower (a worker's env step of 64 envs: 42-45 ms after a blocking wait, 32-39 ms after a polling one),
-    probably because an idle virtual CPU is descheduled and comes back with cold caches. Polling bridges the caller's short gaps between steps;
-    the limit keeps a long gap (the learner's update) from costing a core."""
-    deadline = time.perf_counter() + spin_seconds
-    while not conn.poll(0):
-        if time.perf_counter() > deadline:
-            break
-        os.sched_yield()
-    return conn.recv()
-
-
 class Doorbell:
-    """A caller's doorbell to one worker: `go` rung (released) for each command, `done` for each reply, with two
-    words beside them: whether a pipe message follows the ring, and `count`, a number the worker leaves with its
-    reply. A command whose data is all in shared memory (an env's step) then needs no pipe message: a rung
-    semaphore is taken without a system call, where a pipe's send and receive took 20-45 us each at 2 x 1 envs,
-    ~90 us of a 490 us cycle. Other commands and replies that carry something go through the pipe, sent after
-    the ring, so that a message larger than the pipe's buffer streams to a reader that is already reading.
+    """A caller's doorbell to one worker: `go` rung (released) for each command, `done` for each reply, with words
+    beside them: the command's code (MESSAGE: a pipe message follows the ring; any other code is the caller's name
+    for a command whose data is all in shared memory), whether a pipe message follows the reply, and `count`, a
+    number the worker leaves with its reply. A command of the second kind (an env's step) then needs no pipe
+    message: a rung semaphore is taken without a system call, where a pipe's send and receive took 20-45 us each
+    at 2 x 1 envs, ~90 us of a 490 us cycle. Other commands and replies that carry something go through the pipe,
+    sent after the ring, so that a message larger than the pipe's buffer streams to a reader already reading.
     Semaphores order memory: what one side wrote before its ring is what the other reads after its wait."""
+
+    MESSAGE = 0
 
     def __init__(self, ctx=None):
         ctx = ctx or mp.get_context("spawn")
         self.go, self.done = ctx.Semaphore(0), ctx.Semaphore(0)
-        self.follows, self.count = ctx.RawArray("b", 2), ctx.RawValue("q", 0)  # follows: to the worker, back
+        self.code, self.follows, self.count = ctx.RawValue("q", 0), ctx.RawValue("b", 0), ctx.RawValue("q", 0)
         self._pending = False  # the worker's side: a ring taken by rung() and not yet waited for
 
     # -- the caller's side
 
-    def ring(self, message_follows: bool) -> None:
-        self.follows[0] = message_follows
+    def ring(self, code: int) -> None:
+        self.code.value = code
         self.go.release()
 
     def wait_done(self, proc, role: str, k: int, spin_seconds: float) -> bool:
-        """Wait for worker k's reply (polling for up to spin_seconds, see receive); returns whether a pipe
+        """Wait for worker k's reply (polling for up to spin_seconds, see _take); returns whether a pipe
         message follows it. A WorkerError naming the worker when its process ends first."""
         if not _take(self.done, spin_seconds, proc.is_alive):
             raise WorkerError(_gone(role, k, proc))
-        return bool(self.follows[1])
+        return bool(self.follows.value)
 
     # -- the worker's side
 
-    def wait_go(self, spin_seconds: float = SPIN_SECONDS) -> bool | None:
-        """Wait for the next ring; returns whether a pipe message follows it, None when the caller's process
-        is gone (the worker's parent changed)."""
+    def wait_go(self, spin_seconds: float = SPIN_SECONDS) -> int | None:
+        """Wait for the next ring; returns its code (MESSAGE: read the command from the pipe), None when the
+        caller's process is gone (the worker's parent changed)."""
         if not self._pending:
             parent = os.getppid()
             if not _take(self.go, spin_seconds, lambda: os.getppid() == parent):
                 return None
         self._pending = False
-        return bool(self.follows[0])
+        return self.code.value
 
     def rung(self) -> bool:
         """Whether the next command has come, without waiting (the ring is kept for wait_go)."""
@@ -219,20 +199,25 @@ class Doorbell:
 
     def reply(self, count: int, message_follows: bool) -> None:
         self.count.value = count
-        self.follows[1] = message_follows
+        self.follows.value = message_follows
         self.done.release()
 
     def __getstate__(self):  # to the worker as it is spawned: the semaphores and the words, not the flag
-        return self.go, self.done, self.follows, self.count
+        return self.go, self.done, self.code, self.follows, self.count
 
     def __setstate__(self, state):
-        self.go, self.done, self.follows, self.count = state
+        self.go, self.done, self.code, self.follows, self.count = state
         self._pending = False
 
 
 def _take(semaphore, spin_seconds: float, alive, slice_seconds: float = 0.1) -> bool:
     """Acquire semaphore: polling (yielding the core) for up to spin_seconds, then blocking in slices, checking
-    alive() between them; False when alive() turns false first."""
+    alive() between them; False when alive() turns false first.
+
+    On this machine's virtual CPUs a process that blocks between short commands runs its next command ~1.4x
+    slower (a worker's env step of 64 envs: 42-45 ms after a blocking wait, 32-39 ms after a polling one),
+    probably because an idle virtual CPU is descheduled and comes back with cold caches. Polling bridges the
+    caller's short gaps between steps; the limit keeps a long gap (the learner's update) from costing a core."""
     if semaphore.acquire(False):
         return True
     deadline = time.perf_counter() + spin_seconds

@@ -14,14 +14,15 @@ import pytest
 from mhc.ipc import Doorbell, SharedArrays, WorkerError, await_all, ring_all, spawn_worker, stop_workers
 
 SHAPES = {"x": ((4,), np.int64)}
+DOUBLE = 1  # the bare command's code
 
 
 def _doubler(conn, bell: Doorbell, shm_name: str) -> None:
     """A bare ring: x doubled in place, count = x's sum. A message: echoed back reversed, with count = -1."""
     shared = SharedArrays(SHAPES, shm_name)
     try:
-        while (follows := bell.wait_go()) is not None:
-            if not follows:
+        while (code := bell.wait_go()) is not None:
+            if code == DOUBLE:
                 shared.arrays["x"] *= 2
                 bell.reply(int(shared.arrays["x"].sum()), False)
                 continue
@@ -48,7 +49,7 @@ def test_bare_rings_and_large_messages_go_both_ways(worker):
     shared, bell, proc, conn = worker
     shared.arrays["x"][:] = [1, 2, 3, 4]
     for expected in (20, 40, 80):  # 10 doubled, written before each ring, read back after each reply
-        ring_all([bell], [conn], [proc], [None], "test worker")
+        ring_all([bell], [conn], [proc], [DOUBLE], "test worker")
         assert await_all([bell], [conn], [proc], "test worker", spin_seconds=0.01) == [None]
         assert bell.count.value == expected
     assert shared.arrays["x"].tolist() == [8, 16, 24, 32]
@@ -71,6 +72,6 @@ def test_a_worker_killed_while_its_caller_waits_is_named(worker):
     _, bell, proc, conn = worker
     os.kill(proc.pid, signal.SIGKILL)
     proc.join(timeout=10)
-    ring_all([bell], [conn], [proc], [None], "test worker")
+    ring_all([bell], [conn], [proc], [DOUBLE], "test worker")
     with pytest.raises(WorkerError, match=rf"^test worker 0 \(pid {proc.pid}\) was killed by SIGKILL"):
         await_all([bell], [conn], [proc], "test worker", spin_seconds=0.0)

@@ -32,6 +32,8 @@ from mhc.ipc import (
     stop_workers,
 )
 
+_STEP = 1  # a step's doorbell code: its data (the actions, the outputs) is all in the shared block
+
 
 def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, ...], type]]:
     numpy_dtype = {torch.float32: np.float32, torch.bool: np.bool_}
@@ -99,8 +101,8 @@ def _worker_main(conn, bell: Doorbell, shm_name: str, shapes: dict, rows: slice,
     mine = _Rows(shared.arrays, rows)
     deferred = None  # an error of the work done ahead, reported with the next command's reply
     try:
-        while (follows := bell.wait_go()) is not None:
-            command, argument = conn.recv() if follows else ("step", None)  # a step's data is all in `shared`
+        while (code := bell.wait_go()) is not None:
+            command, argument = conn.recv() if code == Doorbell.MESSAGE else ("step", None)  # see _STEP
             if command == "close":
                 break
             reply, deferred = _answer(env, mine, command, argument, deferred), None
@@ -175,7 +177,7 @@ class ShardedVecEnv:
         worker waited for; returns the results in shard order (a state_dict's, None for the others)."""
         arguments = arguments or [None] * len(self.rows)
         local = self.local is not None
-        messages = [None if command == "step" else (command, argument) for argument in arguments[local:]]
+        messages = [_STEP if command == "step" else (command, argument) for argument in arguments[local:]]
         ring_all(self.bells, self.conns, self.procs, messages, "env worker")
         replies = []
         if local:

@@ -13,7 +13,7 @@ from dataclasses import fields
 import numpy as np
 
 from mhc.humanoid import spec
-from mhc.ipc import SharedArrays, WorkerError, exchange, receive, spawn_worker, split_rows, stop_workers
+from mhc.ipc import Doorbell, SharedArrays, WorkerError, await_all, ring_all, spawn_worker, split_rows, stop_workers
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state, pd_target_sources
 
 
@@ -73,18 +73,24 @@ def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> 
     return world
 
 
-def _worker_main(conn, shm_name: str, total: int, rows: slice, config: PhysicsConfig) -> None:
+# the commands whose data is all in the shared buffers go by their doorbell codes alone; snapshots' go as messages
+_CODES = {"step": 1, "reset": 2, "limp": 3}
+_COMMANDS = {code: command for command, code in _CODES.items()}
+
+
+def _worker_main(conn, bell: Doorbell, shm_name: str, total: int, rows: slice, config: PhysicsConfig) -> None:
     buffers = _Buffers(total, shm_name)
     world = BulletWorld(rows.stop - rows.start, config)
     try:
-        while True:
-            command = receive(conn)
+        while (code := bell.wait_go()) is not None:
+            command = conn.recv() if code == Doorbell.MESSAGE else _COMMANDS[code]
             if command == "close":
                 break
             try:
                 world = _serve(world, buffers, rows, command)
-                conn.send(None)
+                bell.reply(0, False)
             except Exception as error:  # report, keep serving: the parent decides
+                bell.reply(0, True)
                 conn.send(f"{type(error).__name__}: {error}")
     finally:
         world.close()
@@ -100,14 +106,16 @@ class PhysicsPool:
         self.num_envs, self.config = num_envs, config
         self.buffers = _Buffers(num_envs)
         self.rows = split_rows(num_envs, workers)
-        self.world, self.procs, self.conns = None, [], []
+        self.world, self.procs, self.conns, self.bells = None, [], [], []
         if workers == 1:
             self.world = BulletWorld(num_envs, config)
         else:
             for rows in self.rows:
-                proc, conn = spawn_worker(_worker_main, self.buffers.name, num_envs, rows, config)
+                bell = Doorbell()
+                proc, conn = spawn_worker(_worker_main, bell, self.buffers.name, num_envs, rows, config)
                 self.procs.append(proc)
                 self.conns.append(conn)
+                self.bells.append(bell)
         self.state = self.buffers.state("state")
         self.contacts = self.buffers.arrays["contacts"]
         self.torque_l1 = self.buffers.arrays["torque_l1"]  # see BulletWorld.torque_l1
@@ -119,7 +127,8 @@ class PhysicsPool:
         if self.world is not None:
             self.world = _serve(self.world, self.buffers, slice(None), commands[0])
             return
-        failed = [e for e in exchange(self.conns, self.procs, commands, "physics worker") if e is not None]
+        ring_all(self.bells, self.conns, self.procs, [_CODES.get(c, c) for c in commands], "physics worker")
+        failed = [e for e in await_all(self.bells, self.conns, self.procs, "physics worker", 0.0) if e is not None]
         if failed:
             raise WorkerError(f"physics worker failed: {failed[0]}")
 
@@ -169,8 +178,8 @@ class PhysicsPool:
         if self.world is not None:
             self.world.close()
             self.world = None
-        stop_workers(self.conns, self.procs, "close", timeout=5)
-        self.procs, self.conns = [], []
+        stop_workers(self.conns, self.procs, "close", timeout=5, bells=self.bells)
+        self.procs, self.conns, self.bells = [], [], []
         if self.buffers is not None:
             self.buffers.close()
             self.buffers = None

@@ -91,6 +91,25 @@ def test_sharded_env_resumes_exactly_from_its_state_dict(deepmimic_dataset, tmp_
             assert torch.equal(a[name], b[name]), name
 
 
+def test_an_env_over_physics_workers_resumes_exactly_from_its_state_dict(deepmimic_dataset, tmp_path):
+    """The physics workers' snapshots go as pipe messages beside their doorbells' bare steps and resets."""
+    actions = _actions(12, 4)
+    with HumanoidVecEnv(4, _samplers(deepmimic_dataset, 1)[0], CONFIG, workers=2) as env:
+        env.reset()
+        for a in actions[:6]:
+            env.step(a)
+        state = env.state_dict(str(tmp_path / "snap"))
+        straight = [_outputs(env.step(a)) for a in actions[6:]]
+    with HumanoidVecEnv(4, _samplers(deepmimic_dataset, 1)[0], CONFIG, workers=2) as resumed:
+        resumed.reset()
+        resumed.step(actions[0])
+        resumed.load_state_dict(state, str(tmp_path / "load"))
+        again = [_outputs(resumed.step(a)) for a in actions[6:]]
+    for a, b in zip(straight, again, strict=True):
+        for name in a:
+            assert torch.equal(a[name], b[name]), name
+
+
 def test_sharded_env_reports_worker_errors_and_bad_snapshots(deepmimic_dataset, tmp_path):
     with pytest.raises(ValueError, match="at least one env per worker"):
         ShardedVecEnv(1, _samplers(deepmimic_dataset, 2), CONFIG)
