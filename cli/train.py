@@ -42,7 +42,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--dataset", help="prepared dataset .npz or manifest name (data.dataset)")
     parser.add_argument("--max-samples", type=int, help="stop after this many env steps in all (run.max_samples)")
     parser.add_argument("--max-time", type=float, help="stop after this many seconds of training (run.max_time)")
-    parser.add_argument("--workers", type=int, help="physics worker processes (env.workers)")
+    parser.add_argument("--workers", type=int, help="env processes, the trainer's the first (env.workers)")
     parser.add_argument("--envs-per-worker", type=int, help="humanoids per worker (env.envs_per_worker)")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--threads", type=int, help="torch threads (run.threads; 0 = torch's default)")
