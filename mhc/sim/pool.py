@@ -2,8 +2,10 @@
 
 The calling env keeps every env's logic (observations, rewards, resets) batched in torch; workers only run
 PyBullet: reset some humanoids to given states, step all toward given targets, and write back the state and
-ground contacts. With workers=1 the world lives in the calling process (no copies, no processes). Training with
-several workers uses mhc.env.sharded instead, which moves the env logic into the workers too.
+ground contacts. The first share of the humanoids is a world in the calling process, stepped while the workers
+step the others (so P shares take P processes, one a core); with workers=1 it is the only one (no copies, no
+processes). Training with several workers uses mhc.env.sharded instead, which moves the env logic into the
+workers too.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from dataclasses import fields
 import numpy as np
 
 from mhc.humanoid import spec
-from mhc.ipc import Doorbell, SharedArrays, WorkerError, await_all, ring_all, spawn_worker, split_rows, stop_workers
+from mhc.ipc import SPIN_SECONDS, Doorbell, SharedArrays, WorkerError, await_all, ring_all, spawn_worker, split_rows, stop_workers
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state, pd_target_sources
 
 
@@ -98,7 +100,7 @@ def _worker_main(conn, bell: Doorbell, shm_name: str, total: int, rows: slice, c
 
 
 class PhysicsPool:
-    """num_envs humanoids split over `workers` processes (1 = in this process)."""
+    """num_envs humanoids split over `workers` processes, this one and workers - 1 spawned."""
 
     def __init__(self, num_envs: int, workers: int = 1, config: PhysicsConfig = PhysicsConfig()):
         if num_envs < workers or workers < 1:
@@ -106,16 +108,14 @@ class PhysicsPool:
         self.num_envs, self.config = num_envs, config
         self.buffers = _Buffers(num_envs)
         self.rows = split_rows(num_envs, workers)
-        self.world, self.procs, self.conns, self.bells = None, [], [], []
-        if workers == 1:
-            self.world = BulletWorld(num_envs, config)
-        else:
-            for rows in self.rows:
-                bell = Doorbell()
-                proc, conn = spawn_worker(_worker_main, bell, self.buffers.name, num_envs, rows, config)
-                self.procs.append(proc)
-                self.conns.append(conn)
-                self.bells.append(bell)
+        self.procs, self.conns, self.bells = [], [], []
+        for rows in self.rows[1:]:  # the first rows' world is this process's, stepped while the workers step theirs
+            bell = Doorbell()
+            proc, conn = spawn_worker(_worker_main, bell, self.buffers.name, num_envs, rows, config)
+            self.procs.append(proc)
+            self.conns.append(conn)
+            self.bells.append(bell)
+        self.world = BulletWorld(self.rows[0].stop, config)
         self.state = self.buffers.state("state")
         self.contacts = self.buffers.arrays["contacts"]
         self.torque_l1 = self.buffers.arrays["torque_l1"]  # see BulletWorld.torque_l1
@@ -124,11 +124,15 @@ class PhysicsPool:
     def _run(self, command: str | list[str]) -> None:
         """Send one command to every worker (or one per worker, from a list) and wait for all of them."""
         commands = command if isinstance(command, list) else [command] * len(self.rows)
-        if self.world is not None:
+        if not self.bells:
             self.world = _serve(self.world, self.buffers, slice(None), commands[0])
             return
-        ring_all(self.bells, self.conns, self.procs, [_CODES.get(c, c) for c in commands], "physics worker")
-        failed = [e for e in await_all(self.bells, self.conns, self.procs, "physics worker", 0.0) if e is not None]
+        ring_all(self.bells, self.conns, self.procs, [_CODES.get(c, c) for c in commands[1:]], "physics worker")
+        try:
+            self.world = _serve(self.world, self.buffers, self.rows[0], commands[0])
+        finally:  # the workers' replies are read even when this world failed, so the next command finds none
+            failed = [e for e in await_all(self.bells, self.conns, self.procs, "physics worker", SPIN_SECONDS)
+                      if e is not None]  # fmt: skip
         if failed:
             raise WorkerError(f"physics worker failed: {failed[0]}")
 
@@ -139,7 +143,7 @@ class PhysicsPool:
         for mine, given in zip(self.state.arrays(), state.arrays(), strict=True):
             mine[env_ids] = given
         self.contacts[env_ids] = False
-        if self.world is not None:  # in this process: straight from the given states
+        if not self.bells:  # all in this process: straight from the given states
             self.world.reset_many(env_ids, state, np.arange(len(env_ids)))
             return
         flags = self.buffers.arrays["reset_flag"]
