@@ -15,7 +15,17 @@ from dataclasses import fields
 import numpy as np
 
 from mhc.humanoid import spec
-from mhc.ipc import SPIN_SECONDS, Doorbell, SharedArrays, WorkerError, await_all, ring_all, spawn_worker, split_rows, stop_workers
+from mhc.ipc import (
+    SPIN_SECONDS,
+    Doorbell,
+    SharedArrays,
+    WorkerError,
+    await_all,
+    ring_all,
+    spawn_worker,
+    split_rows,
+    stop_workers,
+)
 from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state, pd_target_sources
 
 
