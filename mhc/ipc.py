@@ -165,6 +165,7 @@ class Doorbell:
         ctx = ctx or mp.get_context("spawn")
         self.go, self.done = ctx.Semaphore(0), ctx.Semaphore(0)
         self.code, self.follows, self.count = ctx.RawValue("q", 0), ctx.RawValue("b", 0), ctx.RawValue("q", 0)
+        self.caller = os.getpid()  # a worker whose parent is no longer this process is on its own
         self._pending = False  # the worker's side: a ring taken by rung() and not yet waited for
 
     # -- the caller's side
@@ -184,11 +185,9 @@ class Doorbell:
 
     def wait_go(self, spin_seconds: float = SPIN_SECONDS) -> int | None:
         """Wait for the next ring; returns its code (MESSAGE: read the command from the pipe), None when the
-        caller's process is gone (the worker's parent changed)."""
-        if not self._pending:
-            parent = os.getppid()
-            if not _take(self.go, spin_seconds, lambda: os.getppid() == parent):
-                return None
+        caller's process is gone (the worker's parent is no longer the process that made the doorbell)."""
+        if not self._pending and not _take(self.go, spin_seconds, lambda: os.getppid() == self.caller):
+            return None
         self._pending = False
         return self.code.value
 
@@ -202,11 +201,11 @@ class Doorbell:
         self.follows.value = message_follows
         self.done.release()
 
-    def __getstate__(self):  # to the worker as it is spawned: the semaphores and the words, not the flag
-        return self.go, self.done, self.code, self.follows, self.count
+    def __getstate__(self):  # to the worker as it is spawned: the semaphores, the words and the caller, not the flag
+        return self.go, self.done, self.code, self.follows, self.count, self.caller
 
     def __setstate__(self, state):
-        self.go, self.done, self.code, self.follows, self.count = state
+        self.go, self.done, self.code, self.follows, self.count, self.caller = state
         self._pending = False
 
 

@@ -1,12 +1,17 @@
 """mhc.ipc's doorbell against a real spawned worker: bare rings and rings with pipe messages both ways (one far
 larger than a pipe's buffer, which deadlocks if either side sends before its ring), data written in shared
-memory before a ring read after it, and a worker that dies while its caller waits named as it ended."""
+memory before a ring read after it, a worker that dies while its caller waits named as it ended, and workers
+that end when their caller is killed."""
 
 from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,3 +80,35 @@ def test_a_worker_killed_while_its_caller_waits_is_named(worker):
     ring_all([bell], [conn], [proc], [DOUBLE], "test worker")
     with pytest.raises(WorkerError, match=rf"^test worker 0 \(pid {proc.pid}\) was killed by SIGKILL"):
         await_all([bell], [conn], [proc], "test worker", spin_seconds=0.0)
+
+
+_KILLED_CALLER = """
+import time
+from mhc.sim.pool import PhysicsPool
+pool = PhysicsPool(2, workers=2)
+print(pool.procs[0].pid, flush=True)  # killed while the worker builds its world, before its first wait
+time.sleep(60)
+"""
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_a_worker_ends_when_its_caller_is_killed():
+    """A caller killed outright (SIGKILL: no close, no atexit) leaves its worker waiting on a doorbell nobody
+    will ring: it notices that its parent is no longer the doorbell's maker and ends, instead of living on as an
+    orphan, even when the caller died before the worker's first wait."""
+    caller = subprocess.Popen([sys.executable, "-c", _KILLED_CALLER], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                              text=True, cwd=Path(__file__).parents[1])  # fmt: skip
+    worker = int(caller.stdout.readline())
+    assert _running(worker)
+    caller.kill()
+    caller.wait(timeout=10)
+    deadline = time.monotonic() + 20
+    while _running(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _running(worker), f"worker {worker} outlived its killed caller"
