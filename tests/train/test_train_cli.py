@@ -146,13 +146,13 @@ def test_a_killed_env_worker_stops_training_with_one_clear_line(tmp_path):
     while time.time() < deadline and (not progress.exists() or len(progress.read_text().splitlines()) < 3):
         time.sleep(0.2)
     workers = _spawned_workers(proc.pid)
-    assert len(workers) == 2, workers
-    os.kill(workers[1], signal.SIGKILL)
+    assert len(workers) == 1, workers  # env.workers = 2: the trainer's process steps the first shard itself
+    os.kill(workers[0], signal.SIGKILL)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 3
     errors = [line for line in stderr.splitlines() if line.startswith("mhc: error:")]
     assert len(errors) == 1 and "Traceback" not in stderr, stderr
-    assert re.fullmatch(r"mhc: error: training stopped in iteration \d+: env worker [01] \(pid \d+\) was killed by "
+    assert re.fullmatch(r"mhc: error: training stopped in iteration \d+: env worker 0 \(pid \d+\) was killed by "
                         rf"SIGKILL \(out of memory\?\); {re.escape(str(run / 'checkpoint.pt'))} is the last "
                         r"checkpoint", errors[0]), errors[0]  # fmt: skip
     kept = torch.load(run / "checkpoint.pt", weights_only=False)  # whole: the one written before the kill
