@@ -13,9 +13,9 @@ mhc.sim.bullet_api, where it is reachable):
   the env's: at N = 64 the env's physics took 0.87 of this loop's, at N = 16 0.59 (bench_env_parts.py), so env /
   settled flatters the env.
 env: the env's step with uniform random actions (observations, rewards, termination, auto-resets from the M+
-sampler included); with P = 2 workers both ways of splitting it: "physics" (HumanoidVecEnv: the workers run
-PyBullet, the env logic runs here) and "sharded" (ShardedVecEnv: each worker runs a whole env of N with its own
-sampler).
+sampler included); with P = 2 processes both ways of splitting it: "physics" (HumanoidVecEnv: this process
+and a worker each run the PyBullet of N, the env logic of all runs here) and "sharded" (ShardedVecEnv: this
+process and a worker each run a whole env of N with its own sampler).
 deepmimic: pybullet's own DeepMimic env (pybullet_envs.deep_mimic, walk clip, stable PD, uniform random actions
 in its bounds), stepped as its gym wrapper steps it (reward, action, physics substeps to 1/30 s, state, reset on
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
@@ -299,8 +299,9 @@ class EnvLoop:
 
 
 def build_env(samplers: list, n: int, workers: int, config: EnvConfig, mode: str):
-    """n * workers envs: mode "in-process" (workers=1), "physics" (HumanoidVecEnv: PyBullet in the workers, env
-    logic here) or "sharded" (whole envs in the workers, each with its own sampler)."""
+    """n * workers envs: mode "in-process" (workers=1), "physics" (HumanoidVecEnv: PyBullet split over this
+    process and workers - 1 spawned, env logic here) or "sharded" (whole envs, each with its own sampler, one
+    here and workers - 1 in spawned workers)."""
     if mode == "sharded":
         return ShardedVecEnv(n * workers, samplers[:workers], config)
     return HumanoidVecEnv(n * workers, samplers[0], config, workers=workers)

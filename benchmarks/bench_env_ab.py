@@ -8,8 +8,9 @@ a change to the env is measured this way.
 
 Both envs step uniform random actions with episodes from their own package's M+ sampler (the same seeds) over
 this checkout's embedded DeepMimic dataset. mode "in-process" (one HumanoidVecEnv of N envs, against one bare loop),
-"sharded" (a ShardedVecEnv of 2 workers x N, against two bare loops side by side, per core) or "physics" (a
-HumanoidVecEnv of 2 x N envs whose PyBullet runs in 2 physics workers, against the same two loops). Prints the medians
+"sharded" (a ShardedVecEnv of 2 shards x N, one in this process and one in a worker, against two bare loops side
+by side, per core) or "physics" (a HumanoidVecEnv of 2 x N envs whose PyBullet is split over this process and a
+physics worker, against the same two loops). Prints the medians
 over the slices of this / before, this / bare and before / bare.
 
 The env built (and run) first in a process runs slower: the same code against itself gave this / before 0.949
