@@ -122,7 +122,8 @@ def main() -> None:
     bare = PhysicsConfig(stable_pd_solver="bullet")
     config = EnvConfig(compiled=True, physics=replace(bare, stable_pd_solver=args.solver))
     env = HumanoidVecEnv(args.n, EpisodeSampler(mplus, p_fallen=0.0, seed=0), config)
-    fused = args.solver == "batched" and env.pool.world._calls is not None  # stable_pd.substeps_of_arrays: no parts to time
+    # stable_pd.substeps_of_arrays: no parts to time
+    fused = args.solver == "batched" and env.pool.world._calls is not None
     loop = EnvLoop(env)  # compiles the kernels
     timer = PartTimer()
     instrument(env, timer)

@@ -134,7 +134,7 @@ class PhysicsPool:
     def _run(self, command: str | list[str]) -> None:
         """Send one command to every worker (or one per worker, from a list) and wait for all of them."""
         commands = command if isinstance(command, list) else [command] * len(self.rows)
-        if not self.bells:
+        if not self.bells:  # no workers: the in-process env's every step, kept free of the empty rings and waits
             self.world = _serve(self.world, self.buffers, slice(None), commands[0])
             return
         ring_all(self.bells, self.conns, self.procs, [_CODES.get(c, c) for c in commands[1:]], "physics worker")
