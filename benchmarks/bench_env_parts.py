@@ -1,6 +1,7 @@
 """Where the env's step time goes, and how much of it is refilling caches after the physics.
 
-Steps one in-process env of N envs (compiled kernels) with uniform random actions and times, inside each step,
+Steps one in-process env of N envs (compiled kernels, as separate calls: EnvConfig.fused_step=False, where the
+env's default runs them as one) with uniform random actions and times, inside each step,
 the physics (stable PD and the substeps; the stable PD work also on its own: PyBullet's sends, or the batched
 stable PD's state re-read, torques and sends) and each part after it that can run twice without changing anything:
 the state read, the contact read, the action kernel and the post-physics kernel (FK, rewards, falls,
@@ -120,7 +121,8 @@ def main() -> None:
     torch.set_num_threads(1)
     mplus = embedded_mplus()
     bare = PhysicsConfig(stable_pd_solver="bullet")
-    config = EnvConfig(compiled=True, physics=replace(bare, stable_pd_solver=args.solver))
+    # the parts as separate calls, to time each (the env's default fuses them into one: mhc.env.fused_step)
+    config = EnvConfig(compiled=True, fused_step=False, physics=replace(bare, stable_pd_solver=args.solver))
     env = HumanoidVecEnv(args.n, EpisodeSampler(mplus, p_fallen=0.0, seed=0), config)
     # stable_pd.substeps_of_arrays: no parts to time
     fused = args.solver == "batched" and env.pool.world._calls is not None

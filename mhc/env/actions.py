@@ -28,7 +28,7 @@ def checked_actions(action, num_envs: int) -> torch.Tensor:
     targets and, through the energy cost, the rewards of that step and the next."""
     action = _action_tensor(action, num_envs)
     if not np.isfinite(action.numpy()).all():  # numpy's check: ~2 us against torch's ~8
-        raise _not_finite(action.numpy())
+        raise non_finite_error(action.numpy())
     return action
 
 
@@ -51,7 +51,7 @@ def _action_tensor(action, num_envs: int) -> torch.Tensor:
     return action
 
 
-def _not_finite(action: np.ndarray) -> ValueError:
+def non_finite_error(action: np.ndarray) -> ValueError:
     bad = np.flatnonzero(~np.isfinite(action).all(1)).tolist()
     return ValueError(f"actions of {env_list(bad)} are not finite (NaN or inf)")
 
@@ -86,7 +86,7 @@ class ActionMap:
         for body, joint_kind, start in dof_slots():  # pd_target_sources' order
             kind[body], first[body], column[body] = (BALL if joint_kind == "ball" else HINGE), start, width
             width += 4 if joint_kind == "ball" else 1
-        self._tables = (*(x.numpy() for x in (self.mid, self.half, self.lower, self.upper)), kind, first, column)
+        self.loop_tables = (*(x.numpy() for x in (self.mid, self.half, self.lower, self.upper)), kind, first, column)
         self._width = width
 
     def to_dof(self, action: torch.Tensor) -> torch.Tensor:
@@ -115,13 +115,13 @@ class ActionMap:
         n = action.shape[0]
         clipped, joint_quat = np.empty((n, spec.NUM_DOFS), np.float32), np.empty((n, spec.NUM_BODIES, 4), np.float32)
         flat = np.empty((n, self._width))
-        if _pd_targets(action, *self._tables, clipped, joint_quat, flat) >= 0:
-            raise _not_finite(action)
+        if pd_targets_loop(action, *self.loop_tables, clipped, joint_quat, flat) >= 0:
+            raise non_finite_error(action)
         return torch.from_numpy(clipped), torch.from_numpy(joint_quat), flat
 
 
 @compiled
-def _pd_targets(action, mid, half, lower, upper, kind, first, column, clipped, joint_quat, flat):
+def pd_targets_loop(action, mid, half, lower, upper, kind, first, column, clipped, joint_quat, flat):
     """ActionMap.to_pd_targets of actions (N, D) into joint_quat (N, J, 4) and flat (N, W), in float32 as torch,
     the actions clipped to [-1, 1] into clipped (N, D): kind BALL a ball joint (its quaternion exp(v) at
     flat[column:column + 4]), HINGE a hinge (its angle at flat[column]), FIXED no joint (the identity). Returns

@@ -88,8 +88,8 @@ _ARRAYS = TABLES.arrays()
 
 
 @compiled
-def _observe(frames, look, rows, t, horizon, scalars, copy_src, copy_dst, turn_src, turn_dst, pair_x, pair_given_x,
-             pair_given_y, pair_point, out):  # fmt: skip
+def observe_loop(frames, look, rows, t, horizon, scalars, copy_src, copy_dst, turn_src, turn_dst, pair_x,
+                 pair_given_x, pair_given_y, pair_point, out):  # fmt: skip
     """out (K, POSE_SIZE + H * width) of envs rows (K,) from their frames (K, F), and every env's look blocks (N, L,
     LOOK_WIDTH) and times t (N,); returns the first of the K whose lookahead runs past L (nothing written for it or
     after it), -1 when none does."""
@@ -153,10 +153,14 @@ def observe_of_arrays(frames: np.ndarray, look: np.ndarray, rows: np.ndarray, t:
     """observe of numpy arrays, into out, with no checks of their shapes: the env's step passes its own buffers
     (of sizes fixed when it was built) and the frames it just computed. A lookahead past the look blocks is still
     a ValueError."""
-    bad = _observe(frames, look, rows, t, horizon, *_ARRAYS, out)
+    bad = observe_loop(frames, look, rows, t, horizon, *_ARRAYS, out)
     if bad >= 0:
-        i = int(rows[bad])
-        raise ValueError(f"observe: env {i} at t = {int(t[i])} looks past its {look.shape[1]} directive frames")
+        raise look_past_end_error(int(rows[bad]), t, look)
+
+
+def look_past_end_error(env: int, t: np.ndarray, look: np.ndarray) -> ValueError:
+    """observe_loop's failure: env's lookahead from its time t runs past its look blocks."""
+    return ValueError(f"observe: env {env} at t = {int(t[env])} looks past its {look.shape[1]} directive frames")
 
 
 def _look_tables() -> tuple[np.ndarray, ...]:

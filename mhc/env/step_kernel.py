@@ -243,9 +243,9 @@ def _fall(sim, raw, given, contacts, i, ch, feet, limits):
 
 
 @compiled
-def _after_physics(root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, contacts, directive, mask, t, action,
-                   prev_action, terminate_on_fall, torque, parents, offsets, kind, first, ch, feet, limits, tick,
-                   frames, floats, flags):  # fmt: skip
+def after_physics_loop(root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, contacts, directive, mask, t,
+                       action, prev_action, terminate_on_fall, torque, parents, offsets, kind, first, ch, feet, limits,
+                       tick, frames, floats, flags):  # fmt: skip
     """Every env's frame into frames (N, F), its FLOATS into floats (8, N), fall and blow-up into flags (2, N) (rows:
     one view a term), each env's t advanced by one first where tick; returns the first env whose time is outside its
     directive (nothing written for it or after it: numba does not check bounds), -1 when none is."""
@@ -306,10 +306,20 @@ def after_physics_of_arrays(arrays: list | tuple, flags: np.ndarray | None = Non
     n = arrays[9].shape[0]
     frames, floats = np.empty((n, LAYOUT.size), np.float32), np.empty((len(FLOATS), n), np.float32)
     flags = np.empty((2, n), np.bool_) if flags is None else flags
-    bad = _after_physics(*arrays, *TABLES, tick, frames, floats, flags)
+    bad = after_physics_loop(*arrays, *TABLES, tick, frames, floats, flags)
     if bad >= 0:
-        raise ValueError(f"step kernel: env {bad} at time {int(arrays[9][bad])} does not fit its "
-                         f"{arrays[7].shape[1]} directive frames")  # fmt: skip
+        raise outside_directive_error(bad, arrays[9], arrays[7])
+    return loop_outputs(frames, floats, flags)
+
+
+def outside_directive_error(env: int, t: np.ndarray, directive: np.ndarray) -> ValueError:
+    """after_physics_loop's failure: env's time t is outside its directive's frames."""
+    return ValueError(f"step kernel: env {env} at time {int(t[env])} does not fit its {directive.shape[1]} directive "
+                      f"frames")  # fmt: skip
+
+
+def loop_outputs(frames: np.ndarray, floats: np.ndarray, flags: np.ndarray) -> dict[str, torch.Tensor]:
+    """after_physics_of_arrays' tensors of after_physics_loop's outputs, viewed."""
     # a tensor from each numpy row: the outputs' wrapping took 16 us at N = 1 after the physics against 25 with torch's
     # unbind of the (8, N) tensor (bench_env_ab in process N = 1: 1.006, within the noise)
     return {"frames": torch.from_numpy(frames), **dict(zip(FLOATS, map(torch.from_numpy, floats), strict=True)),

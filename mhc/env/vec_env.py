@@ -22,6 +22,7 @@ import torch
 from mhc.env import observation_kernel, step_kernel
 from mhc.env.actions import ActionMap, TorqueEstimate, action_array, checked_actions, env_list
 from mhc.env.episode_queue import EpisodeQueue, ReadyEpisodes, draws_lazily, frame_mask, ready
+from mhc.env.fused_step import FusedStep
 from mhc.env.observations import LOOK_WIDTH, POSE_SIZE, look_block, lookahead_size, observation_of
 from mhc.env.termination import detect_blowup, detect_fall
 from mhc.episodes import EpisodeBatch
@@ -44,7 +45,9 @@ class EnvConfig:
     (ActionMap.to_pd_targets_compiled, mhc.env.step_kernel, mhc.env.observation_kernel; the default), equal to the
     eager torch code (compiled=False, their reference) at float32 rounding, ~1.8x the env steps/s of an evaluation's
     32 envs: with the sampler's kernels ~35 s to compile on a machine's first use, ~1 s to load from numba's cache
-    after that."""
+    after that; fused_step: a compiled env whose physics is all in this process (workers = 1, the batched stable PD
+    through PyBullet's C API) steps through one numba call of all of them (mhc.env.fused_step: the same outputs bit
+    for bit, 1.12x the steps/s at N = 1); False: one call each (as over physics workers), for timing the parts."""
 
     horizon: int = 10
     episode_length: int = 300
@@ -55,6 +58,7 @@ class EnvConfig:
     head_frames: int = 32
     chunk_frames: int = 64
     compiled: bool = True
+    fused_step: bool = True
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
     def __post_init__(self):
@@ -189,6 +193,10 @@ class HumanoidVecEnv:
         # write rows through them (a numpy row write costs ~1 us, a torch index_put ~5-8)
         self._views = BufferViews(*(getattr(self, name).numpy() for name in BufferViews._fields))
         self._all_rows = np.arange(num_envs)
+        fusable = config.compiled and config.fused_step and self.pool.step_call() is not None
+        self._fused = None
+        if fusable:
+            self._fused = FusedStep(self.actions, self.pool, self._views, config.horizon, self.observation_size)
 
     @staticmethod
     def observation_size_for(config: EnvConfig) -> int:
@@ -316,17 +324,20 @@ class HumanoidVecEnv:
         running "blowups" count."""
         if not self._all_started:
             self._require_started()
-        if self.config.compiled:
-            action, target_quat, targets = self.actions.to_pd_targets_compiled(action_array(action, self.num_envs))
+        if self._fused is not None:
+            action, out, flags, ended = self._step_fused(action)
         else:
-            action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
-            target_quat, targets = self.actions.to_pd_targets(action)
-            targets = targets.double().numpy()
-            self._views.t[:] += 1  # the compiled step's post-physics kernel advances the clock itself
-        self.pool.step(targets)
-        # the step's bookkeeping in numpy and numba: after the physics has evicted their code from the caches,
-        # torch's small operations ran ~3x slower
-        out, flags, ended = self._after_physics(action, target_quat)
+            if self.config.compiled:
+                action, target_quat, targets = self.actions.to_pd_targets_compiled(action_array(action, self.num_envs))
+            else:
+                action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
+                target_quat, targets = self.actions.to_pd_targets(action)
+                targets = targets.double().numpy()
+                self._views.t[:] += 1  # the compiled step's post-physics kernel advances the clock itself
+            self.pool.step(targets)
+            # the step's bookkeeping in numpy and numba: after the physics has evicted their code from the caches,
+            # torch's small operations ran ~3x slower
+            out, flags, ended = self._after_physics(action, target_quat)
         self.frames, self.prev_action = out.pop("frames"), action
         final_obs, reward = out.pop("obs"), out.pop("reward")
         # frames are new each step (a reset writes a copy), fallen_start is the buffer's: copied, through numpy (a
@@ -341,6 +352,19 @@ class HumanoidVecEnv:
             obs.numpy()[ids] = self._start_next(torch.from_numpy(ids)).numpy()
         info["blowups"] = self.blowups
         return obs, reward, torch.from_numpy(flags[3]), info
+
+    def _step_fused(self, action) -> tuple[torch.Tensor, dict, np.ndarray, int]:
+        """The physics and everything after it as the fused step does them (one call; the top-up, where due, and the
+        observations after it here); returns the clipped actions and what _after_physics returns."""
+        clipped, frames, floats, flags, obs, ended, due = self._fused(action_array(action, self.num_envs),
+                                                                      self.prev_action.numpy())  # fmt: skip
+        if due:
+            self._top_up()
+            observation_kernel.observe_of_arrays(frames, self._views.look, self._all_rows, self._views.t,
+                                                 self.config.horizon, obs)  # fmt: skip
+        out = step_kernel.loop_outputs(frames, floats, flags)
+        out["obs"] = torch.from_numpy(obs)
+        return torch.from_numpy(clipped), out, flags, int(ended)
 
     def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> tuple[dict, np.ndarray, int]:
         """after_physics of the pool's new state (in numba when the config asks for compiled kernels, reading the

@@ -11,6 +11,7 @@ workers too.
 from __future__ import annotations
 
 from dataclasses import fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -85,6 +86,17 @@ def _serve(world: BulletWorld, buffers: _Buffers, rows: slice, command: str) -> 
     return world
 
 
+class StepCall(NamedTuple):
+    """PhysicsPool.step_call's arguments of mhc.sim.world.step_and_read_loop: those before the flat targets, the
+    targets (the pool's buffer), and those after them (the pool's state and contacts its outputs); and the world's
+    |tau|_1 (N,) that the pool's torque_l1 takes after the step."""
+
+    before: tuple
+    targets: np.ndarray
+    after: tuple
+    world_torque_l1: np.ndarray
+
+
 # the commands whose data is all in the shared buffers go by their doorbell codes alone; snapshots' go as messages
 _CODES = {"step": 1, "reset": 2, "limp": 3}
 _COMMANDS = {code: command for command, code in _CODES.items()}
@@ -130,6 +142,7 @@ class PhysicsPool:
         self.contacts = self.buffers.arrays["contacts"]
         self.torque_l1 = self.buffers.arrays["torque_l1"]  # see BulletWorld.torque_l1
         self.reports_torques = config.batched_stable_pd
+        self._step_call: tuple = (None, None)  # (the world it is of, its StepCall or None)
 
     def _run(self, command: str | list[str]) -> None:
         """Send one command to every worker (or one per worker, from a list) and wait for all of them."""
@@ -173,6 +186,25 @@ class PhysicsPool:
             self.buffers.arrays["targets"][:] = targets
             self._run("step")
 
+    def step_call(self) -> StepCall | None:
+        """The pool's step as one compiled call, for a compiled caller that runs more around it (mhc.env.fused_step:
+        step_and_read_loop(*before, targets, *after), then torque_l1 copied from world_torque_l1, is step()): where
+        every humanoid is in this process's world and its step is one call already; None where not (physics
+        workers, PyBullet's own stable PD, no C API). Made again for a new world (a restore makes one)."""
+        if self.bells:
+            return None
+        world, call = self._step_call
+        if world is not self.world:
+            arguments = self.world.step_and_read_arguments(self.state, self.contacts)
+            targets = self.buffers.arrays["targets"]
+            call = None if arguments is None else StepCall(arguments[0], targets, arguments[1], self.world.torque_l1)
+            self._step_call = (self.world, call)
+        return call
+
+    def step_error(self, code: int) -> RuntimeError:
+        """The error of a failed step_call (step_and_read_loop's non-zero code)."""
+        return self.world.step_error(code)
+
     def snapshot_paths(self, prefix: str) -> list[str]:
         """The snapshot file of each worker's world under a path prefix."""
         return [f"{prefix}.{w}.bullet" for w in range(len(self.rows))]
@@ -191,7 +223,7 @@ class PhysicsPool:
         """Stop the workers and free the shared memory."""
         if self.world is not None:
             self.world.close()
-            self.world = None
+            self.world, self._step_call = None, (None, None)
         stop_workers(self.conns, self.procs, "close", timeout=5, bells=self.bells)
         self.procs, self.conns, self.bells = [], [], []
         if self.buffers is not None:

@@ -516,22 +516,34 @@ class BulletWorld:
 
     def step_and_read(self, targets: np.ndarray, out: SimState, contacts: np.ndarray) -> bool:
         """step_flat(targets), then read_state(out) and ground_contacts(contacts), in one compiled call
-        (`_step_and_read`) where the step is one already (batched stable PD through the C API, contacts read through
-        it); False, with nothing done, where not. As separate calls after the physics, whose work has evicted the
-        callers' code from the caches, the read and the contacts cost ~12 and ~7 us at N = 1, most of it the calls'."""
-        if self._step_read is None:
+        (`step_and_read_loop`) where the step is one already (batched stable PD through the C API, contacts read
+        through it); False, with nothing done, where not. As separate calls after the physics, whose work has evicted
+        the callers' code from the caches, the read and the contacts cost ~12 and ~7 us at N = 1, most of it the
+        calls'."""
+        arguments = self.step_and_read_arguments(out, contacts)
+        if arguments is None:
             return False
-        before, reads, contact_reads = self._step_read
-        failed = _step_and_read(*before, np.ascontiguousarray(targets, dtype=np.float64), *reads, *out.arrays(),
-                                *contact_reads, contacts)  # fmt: skip
-        if failed > 0:
-            raise self._no_state(failed - 1)
-        if failed < 0:
-            raise self._no_contacts()
+        before, after = arguments
+        failed = step_and_read_loop(*before, np.ascontiguousarray(targets, dtype=np.float64), *after)
+        if failed:
+            raise self.step_error(failed)
         return True
 
+    def step_and_read_arguments(self, out: SimState, contacts: np.ndarray) -> tuple[tuple, tuple] | None:
+        """`step_and_read_loop`'s arguments before the flat targets (N, W) float64 and after them, with out and
+        contacts as its outputs, for a compiled caller that runs it with more around it (mhc.env.fused_step); None
+        where the step is not one compiled call."""
+        if self._step_read is None:
+            return None
+        before, reads, contact_reads = self._step_read
+        return before, (*reads, *out.arrays(), *contact_reads, contacts)
+
+    def step_error(self, code: int) -> RuntimeError:
+        """The error of a failed `step_and_read_loop` (its non-zero code)."""
+        return self._no_state(code - 1) if code > 0 else self._no_contacts()
+
     def _step_read_arguments(self) -> tuple | None:
-        """`_step_and_read`'s arguments around the targets and the caller's outputs, the world's own arrays (made
+        """`step_and_read_loop`'s arguments around the targets and the caller's outputs, the world's own arrays (made
         once); None where the step is not one compiled call (no batched stable PD, no C API, or no contact records)."""
         if self._batched_pd is None or self._calls is None or self._calls.contacts is None:
             return None
@@ -602,10 +614,10 @@ def _state_from_raw(rows, base, positions, velocities, com, offsets, kinds, colu
 
 
 @compiled_after(dynamics, stable_pd, bullet_api)
-def _step_and_read(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, stale, tree, inertia, kp,
-                   kd, effort, dt, base, positions, velocities, targets, torques, torque_l1, workspace, rows, com,
-                   offsets, kinds, columns, root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, plane, done,
-                   record_size, row_of_id, body_of_link, info, contacts):  # fmt: skip
+def step_and_read_loop(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, substeps, fresh, stale, tree, inertia,
+                       kp, kd, effort, dt, base, positions, velocities, targets, torques, torque_l1, workspace, rows,
+                       com, offsets, kinds, columns, root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel, plane,
+                       done, record_size, row_of_id, body_of_link, info, contacts):  # fmt: skip
     """BulletWorld.step_and_read: stable_pd.substeps_of_arrays, then the raw state of every humanoid (rows: all of
     them) read and converted as read_state does, then ground_contacts. Returns 0; 1 + the row of a humanoid
     PyBullet gave no state of; -1 where the contact request was not answered."""

@@ -22,12 +22,13 @@ N = 8
 
 @pytest.fixture(scope="module")
 def recorded(deepmimic_dataset):
-    """The post-physics inputs of 40 random-action steps of an eager env of 8 envs (masks of every preset, half of
-    them with hidden joints), taken as the step passes them on, before any reset."""
+    """The post-physics inputs of 40 random-action steps of an env of 8 envs (masks of every preset, half of them
+    with hidden joints), taken as the step passes them on, before any reset: an env of separate calls, whose
+    post-physics work is a call of its own (the fused step's equals it, tests/env/test_fused_step.py)."""
     mplus = MPlus(deepmimic_dataset, build_pairs(deepmimic_dataset, 8, seed=0))
     sampler = EpisodeSampler(mplus, p_fallen=0.0, masks=MaskSampler(p_joint=0.5), seed=1)
     generator, steps = torch.Generator().manual_seed(0), []
-    with HumanoidVecEnv(N, sampler, EnvConfig(episode_length=300)) as env:
+    with HumanoidVecEnv(N, sampler, EnvConfig(episode_length=300, fused_step=False)) as env:
         work = env._after_physics
 
         def record(action, target_quat):
