@@ -37,10 +37,14 @@ def action_array(action, num_envs: int) -> np.ndarray:
     action loop (ActionMap.to_pd_targets_compiled checks it, with the same error). A contiguous float32 CPU tensor
     (a policy's output) is viewed, not converted: after the physics has evicted torch's code from the caches each
     torch call of the conversion cost ~5 us at N = 1."""
-    usable = (isinstance(action, torch.Tensor) and action.dtype == torch.float32 and action.device.type == "cpu"
-              and not action.requires_grad and action.is_contiguous())  # fmt: skip
-    if usable and action.shape == (num_envs, spec.NUM_DOFS):
-        return action.numpy()
+    if isinstance(action, np.ndarray):  # a sharded env's shard: its rows of the shared actions, used as they are
+        if action.dtype == np.float32 and action.flags.c_contiguous and action.shape == (num_envs, spec.NUM_DOFS):
+            return action
+    else:
+        usable = (isinstance(action, torch.Tensor) and action.dtype == torch.float32 and action.device.type == "cpu"
+                  and not action.requires_grad and action.is_contiguous())  # fmt: skip
+        if usable and action.shape == (num_envs, spec.NUM_DOFS):
+            return action.numpy()
     return _action_tensor(action, num_envs).contiguous().numpy()
 
 

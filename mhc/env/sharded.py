@@ -17,8 +17,8 @@ import pickle
 import numpy as np
 import torch
 
-from mhc.env.actions import checked_actions
-from mhc.env.vec_env import EnvConfig, HumanoidVecEnv, step_outputs
+from mhc.env.actions import action_array, non_finite_error
+from mhc.env.vec_env import STEP_FLOATS, EnvConfig, HumanoidVecEnv, step_outputs
 from mhc.ipc import (
     SPIN_SECONDS,
     Doorbell,
@@ -49,8 +49,8 @@ class _Rows:
 
     def __init__(self, arrays: dict, rows: slice):
         self.views = {name: array[rows] for name, array in arrays.items()}
-        self.info = [name for name in arrays if name not in ("obs", "reward", "done", "final_obs", "action")]
-        self.action = torch.from_numpy(self.views["action"])  # the caller writes each step's actions here
+        self.floats, self.flags = ("reward", *STEP_FLOATS), ("fall", "invalid", "timeout", "done")  # StepArrays' rows
+        self.action = self.views["action"]  # the caller writes each step's actions here
 
 
 def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
@@ -58,14 +58,16 @@ def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
     views = mine.views
     if command == "reset":
         views["obs"][:] = env.reset().numpy()
-    elif command == "step":
-        obs, reward, done, info = env.step(mine.action)
-        views["obs"][:], views["reward"][:], views["done"][:] = obs.numpy(), reward.numpy(), done.numpy()
-        for name in mine.info:
-            views[name][:] = info[name].numpy()
-        ended = np.flatnonzero(views["done"])  # final_obs: obs itself but where an episode ended, only those rows
+    elif command == "step":  # the env's arrays, not its tensors: each tensor made after the physics cost ~2 us
+        out = env.step_arrays(mine.action)
+        views["obs"][:], views["frames"][:], views["fallen_start"][:] = out.obs, out.frames, out.fallen_start
+        for name, values in zip(mine.floats, out.floats, strict=True):
+            views[name][:] = values
+        for name, values in zip(mine.flags, out.flags, strict=True):
+            views[name][:] = values
+        ended = np.flatnonzero(out.flags[3])  # final_obs: obs itself but where an episode ended, only those rows
         if len(ended):
-            views["final_obs"][ended] = info["final_obs"].numpy()[ended]
+            views["final_obs"][ended] = out.final_obs[ended]
     elif command == "state_dict":
         return env.state_dict(argument)
     elif command == "load_state_dict":
@@ -204,8 +206,10 @@ class ShardedVecEnv:
 
     def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """One control step of every env with actions (N, 28); see HumanoidVecEnv.step."""
-        self.shared.arrays["action"][:] = checked_actions(action, self.num_envs).numpy()  # checked here: a worker's
-        # error would name only its own rows
+        action = action_array(action, self.num_envs)  # checked here: a worker's error would name only its own rows
+        if not np.isfinite(action).all():
+            raise non_finite_error(action)
+        self.shared.arrays["action"][:] = action
         self._run("step")
         info = {name: torch.from_numpy(array.copy()) for name, array in self._outputs}
         obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")

@@ -303,13 +303,18 @@ def after_physics_of_arrays(arrays: list | tuple, flags: np.ndarray | None = Non
     flags: bool (R >= 2, N) whose rows 0 and 1 take fall and invalid (the env's, for episode_ends). tick: advance
     t by one first, in the kernel (the env's clock for the step: as a numpy call of its own it took ~8-10 us at
     N = 1, in the caches' state of a step)."""
+    flags = np.empty((2, arrays[9].shape[0]), np.bool_) if flags is None else flags
+    return loop_outputs(*after_physics_arrays(arrays, flags, tick), flags)
+
+
+def after_physics_arrays(arrays: list | tuple, flags: np.ndarray, tick: bool) -> tuple[np.ndarray, np.ndarray]:
+    """after_physics_of_arrays' frames (N, F) and FLOATS (8, N) as the loop writes them, and flags."""
     n = arrays[9].shape[0]
     frames, floats = np.empty((n, LAYOUT.size), np.float32), np.empty((len(FLOATS), n), np.float32)
-    flags = np.empty((2, n), np.bool_) if flags is None else flags
     bad = after_physics_loop(*arrays, *TABLES, tick, frames, floats, flags)
     if bad >= 0:
         raise outside_directive_error(bad, arrays[9], arrays[7])
-    return loop_outputs(frames, floats, flags)
+    return frames, floats
 
 
 def outside_directive_error(env: int, t: np.ndarray, directive: np.ndarray) -> ValueError:

@@ -104,8 +104,21 @@ class BufferViews(NamedTuple):
     started: np.ndarray
 
 
-STEP_FLOATS = ("tracking", "r_height", "r_orientation", "r_velocity", "r_joints", "energy", "torque_l1")
+STEP_FLOATS = step_kernel.FLOATS[1:]  # the info's: "tracking", "r_height", ..., "energy", "torque_l1"
 STEP_FLAGS = ("fall", "timeout", "invalid", "fallen_start")
+
+
+class StepArrays(NamedTuple):
+    """HumanoidVecEnv.step_arrays' outputs: obs (N, O) (of the new episode where one ended), final_obs (N, O)
+    (before the auto-resets), frames (N, F), floats (8, N) (step_kernel.FLOATS: the reward, then STEP_FLOATS), flags
+    (4, N) (fall, invalid, timeout, done) and fallen_start (N,)."""
+
+    obs: np.ndarray
+    final_obs: np.ndarray
+    frames: np.ndarray
+    floats: np.ndarray
+    flags: np.ndarray
+    fallen_start: np.ndarray
 
 
 def step_outputs(observation_size: int) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
@@ -322,38 +335,60 @@ class HumanoidVecEnv:
         done (N,) bool, and info: per-term rewards, "fall", "timeout", "invalid" (blown up: reset, and not to be
         trained on), "final_obs" and "frames" (the observation and the frames before an auto-reset), the
         running "blowups" count."""
+        _, floats, flags, obs, ended = self._advance(action)
+        frames = self.frames  # the step's own tensor: a reset writes a copy of the buffer
+        # the buffer's fallen_start, copied before a reset writes it (through numpy: a torch clone took ~6 us at N = 1)
+        final_obs, fallen_start = torch.from_numpy(obs), torch.from_numpy(self._views.fallen_start.copy())
+        obs = self._auto_reset(obs, flags, ended)
+        info = dict(zip(STEP_FLOATS, map(torch.from_numpy, floats[1:]), strict=True))  # FLOATS[0] is the reward
+        info.update({"fall": torch.from_numpy(flags[0]), "invalid": torch.from_numpy(flags[1]),
+                     "timeout": torch.from_numpy(flags[2]), "final_obs": final_obs, "fallen_start": fallen_start,
+                     "frames": frames, "blowups": self.blowups})  # fmt: skip
+        obs = final_obs if ended == 0 else torch.from_numpy(obs)
+        return obs, torch.from_numpy(floats[0]), torch.from_numpy(flags[3]), info
+
+    def step_arrays(self, action) -> StepArrays:
+        """step's outputs as the numpy arrays it wraps, new each step (for a caller that copies them elsewhere, a
+        sharded env's shard: each tensor made after the physics cost ~2 us at N = 1)."""
+        frames, floats, flags, obs, ended = self._advance(action)
+        final_obs, fallen_start = obs, self._views.fallen_start.copy()
+        return StepArrays(self._auto_reset(obs, flags, ended), final_obs, frames, floats, flags, fallen_start)
+
+    def _advance(self, action) -> tuple[np.ndarray, ...]:
+        """The step up to its auto-resets: what _after_physics returns, with frames and the clipped actions kept
+        as the env's frames and prev_action."""
         if not self._all_started:
             self._require_started()
         if self._fused is not None:
-            action, out, flags, ended = self._step_fused(action)
+            clipped, frames, floats, flags, obs, ended = self._step_fused(action)
         else:
             if self.config.compiled:
-                action, target_quat, targets = self.actions.to_pd_targets_compiled(action_array(action, self.num_envs))
+                clipped, target_quat, targets = self.actions.to_pd_targets_compiled(action_array(action, self.num_envs))
             else:
-                action = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
-                target_quat, targets = self.actions.to_pd_targets(action)
+                clipped = checked_actions(action, self.num_envs).clamp(-1.0, 1.0)
+                target_quat, targets = self.actions.to_pd_targets(clipped)
                 targets = targets.double().numpy()
                 self._views.t[:] += 1  # the compiled step's post-physics kernel advances the clock itself
             self.pool.step(targets)
             # the step's bookkeeping in numpy and numba: after the physics has evicted their code from the caches,
             # torch's small operations ran ~3x slower
-            out, flags, ended = self._after_physics(action, target_quat)
-        self.frames, self.prev_action = out.pop("frames"), action
-        final_obs, reward = out.pop("obs"), out.pop("reward")
-        # frames are new each step (a reset writes a copy), fallen_start is the buffer's: copied, through numpy (a
-        # torch clone of each took ~6 us at N = 1)
-        info = {**out, "timeout": torch.from_numpy(flags[2]), "final_obs": final_obs,
-                "fallen_start": torch.from_numpy(self._views.fallen_start.copy()), "frames": self.frames}  # fmt: skip
-        obs = final_obs
-        if ended:
-            ids = np.flatnonzero(flags[3])
-            self.blowups += int(flags[1].sum())
-            obs = final_obs.clone()
-            obs.numpy()[ids] = self._start_next(torch.from_numpy(ids)).numpy()
-        info["blowups"] = self.blowups
-        return obs, reward, torch.from_numpy(flags[3]), info
+            frames, floats, flags, obs, ended = self._after_physics(clipped, target_quat)
+            clipped = clipped.numpy()
+        self.frames, self.prev_action = torch.from_numpy(frames), torch.from_numpy(clipped)
+        return frames, floats, flags, obs, ended
 
-    def _step_fused(self, action) -> tuple[torch.Tensor, dict, np.ndarray, int]:
+    def _auto_reset(self, obs: np.ndarray, flags: np.ndarray, ended: int) -> np.ndarray:
+        """The observations (N, O) with the next episode's first in the rows of the envs done (a copy where any
+        is), those envs reset."""
+        if not ended:
+            return obs
+        ids = np.flatnonzero(flags[3])
+        self.blowups += int(flags[1].sum())
+        obs = obs.copy()
+        obs[ids] = self._start_next(torch.from_numpy(ids)).numpy()
+        return obs
+
+    def _step_fused(self, action) -> tuple[np.ndarray, ...]:
         """The physics and everything after it as the fused step does them (one call; the top-up, where due, and the
         observations after it here); returns the clipped actions and what _after_physics returns."""
         clipped, frames, floats, flags, obs, ended, due = self._fused(action_array(action, self.num_envs),
@@ -362,15 +397,13 @@ class HumanoidVecEnv:
             self._top_up()
             observation_kernel.observe_of_arrays(frames, self._views.look, self._all_rows, self._views.t,
                                                  self.config.horizon, obs)  # fmt: skip
-        out = step_kernel.loop_outputs(frames, floats, flags)
-        out["obs"] = torch.from_numpy(obs)
-        return torch.from_numpy(clipped), out, flags, int(ended)
+        return clipped, frames, floats, flags, obs, int(ended)
 
-    def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> tuple[dict, np.ndarray, int]:
+    def _after_physics(self, action: torch.Tensor, target_quat: torch.Tensor) -> tuple[np.ndarray, ...]:
         """after_physics of the pool's new state (in numba when the config asks for compiled kernels, reading the
-        pool's arrays as they are), with the directives' frames that the observations read written first; and the
-        end flags (4, N) (fall, invalid, timeout: the directive's end, not in a fall or a blow-up; done: any) and
-        how many envs are done."""
+        pool's arrays as they are), with the directives' frames that the observations read written first: frames
+        (N, F), the FLOATS (8, N), the end flags (4, N) (fall, invalid, timeout: the directive's end, not in a fall
+        or a blow-up; done: any), observations (N, O) and how many envs are done."""
         pool, views = self.pool, self._views
         flags = np.empty((4, self.num_envs), np.bool_)
         if not self.config.compiled:
@@ -382,7 +415,8 @@ class HumanoidVecEnv:
                                 self.terminate_on_fall, self.torque, self.config.horizon, applied)  # fmt: skip
             flags[0], flags[1], end = out["fall"].numpy(), out["invalid"].numpy(), views.t >= views.last_frame
             flags[2], flags[3] = end & ~flags[0] & ~flags[1], end | flags[0] | flags[1]
-            return out, flags, int(flags[3].sum())
+            floats = np.stack([out[name].numpy() for name in step_kernel.FLOATS])
+            return out["frames"].numpy(), floats, flags, out["obs"].numpy(), int(flags[3].sum())
         state = pool.state.arrays()
         if pool.reports_torques:
             torque = pool.torque_l1
@@ -391,18 +425,16 @@ class HumanoidVecEnv:
         # the kernels' unchecked entries: every array here is one of this env's, of the sizes it was built with.
         # The post-physics kernel reads each env's frame t, which is always written (a step's top-up writes the
         # frames up to t + horizon), so the top-up of the observations' frames t + 1..t + horizon comes after it
-        out = step_kernel.after_physics_of_arrays((*state, pool.contacts, views.directive, views.mask, views.t,
-                                                   action.numpy(), self.prev_action.numpy(), views.terminate_on_fall,
-                                                   torque), flags, tick=True)  # fmt: skip
+        frames, floats = step_kernel.after_physics_arrays((*state, pool.contacts, views.directive, views.mask, views.t,
+                                                           action.numpy(), self.prev_action.numpy(),
+                                                           views.terminate_on_fall, torque), flags, True)  # fmt: skip
         ended, due = step_kernel.episode_ends(views.t, views.last_frame, views.written, views.directive.shape[1],
                                               self.config.horizon, flags)  # fmt: skip
         if due:
             self._top_up()
         obs = np.empty((self.num_envs, self.observation_size), np.float32)
-        observation_kernel.observe_of_arrays(out["frames"].numpy(), views.look, self._all_rows, views.t,
-                                             self.config.horizon, obs)  # fmt: skip
-        out["obs"] = torch.from_numpy(obs)
-        return out, flags, ended
+        observation_kernel.observe_of_arrays(frames, views.look, self._all_rows, views.t, self.config.horizon, obs)
+        return frames, floats, flags, obs, ended
 
     def _top_up(self) -> None:
         """Where frames t..t+H are read that are not yet written (the caller has found some), write them, and with

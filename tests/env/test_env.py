@@ -289,9 +289,14 @@ def test_a_steps_frames_and_fallen_start_stay_as_handed_out_through_later_resets
         env.start_episodes(torch.tensor([0]), fallen)
         assert env.fallen_start.all() and not (env.frames - frames).abs().max() < 1e-3  # the buffers changed
         for _ in range(89):  # limp from a walk: it falls, ends and resets
-            if env.step(limp)[2].any():
+            obs, _, done, last = env.step(limp)
+            if done.any():
                 break
-        assert torch.equal(frames, kept[0]) and torch.equal(fallen_start, kept[1])
+        assert done.all() and torch.equal(frames, kept[0]) and torch.equal(fallen_start, kept[1])
+        # the ending step's frames are those before its auto-reset: its final observation's pose, not the next's
+        pose = pose_features(last["frames"])
+        assert (pose - last["final_obs"][:, :POSE_SIZE]).abs().max() < 1e-4
+        assert (pose - obs[:, :POSE_SIZE]).abs().max() > 0.1
 
 
 @pytest.mark.parametrize("solver", ["batched", "bullet"])
