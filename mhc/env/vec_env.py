@@ -222,15 +222,21 @@ class HumanoidVecEnv:
         """Start a new episode in every env, with episodes drawn afresh from the source; returns the
         observations (N, O)."""
         self.queue.flush()
-        return self._start_next(torch.arange(self.num_envs))
+        return torch.from_numpy(self._start_next(self._all_rows))
 
-    def _start_next(self, env_ids: torch.Tensor) -> torch.Tensor:
-        """Start the queue's next episodes in envs env_ids; returns their first observations (K, O)."""
-        start, rows = 0, env_ids.numpy()
+    def _start_next(self, rows: np.ndarray) -> np.ndarray:
+        """Start the queue's next episodes in envs rows (K,); returns their first observations (K, O)."""
+        start = 0
         for chunk in self.queue.take(len(rows)):
             self._start_ready(rows[start : start + len(chunk)], chunk)
             start += len(chunk)
-        return self.observe(rows)
+        if not self.config.compiled:
+            return self.observe(rows).numpy()
+        # the kernel without observe's checks and tensors (rows are this env's): ~50 us less a reset at N = 1
+        obs = np.empty((len(rows), self.observation_size), np.float32)
+        observation_kernel.observe_of_arrays(self.frames.numpy()[rows], self._views.look, rows, self._views.t,
+                                             self.config.horizon, obs)  # fmt: skip
+        return obs
 
     def start_episodes(self, env_ids: torch.Tensor, episodes: EpisodeBatch) -> None:
         """Put episodes (K of them) into envs env_ids (K,): directive, mask, initial state, t = 0."""
@@ -385,7 +391,7 @@ class HumanoidVecEnv:
         ids = np.flatnonzero(flags[3])
         self.blowups += int(flags[1].sum())
         obs = obs.copy()
-        obs[ids] = self._start_next(torch.from_numpy(ids)).numpy()
+        obs[ids] = self._start_next(ids)
         return obs
 
     def _step_fused(self, action) -> tuple[np.ndarray, ...]:
