@@ -25,7 +25,7 @@ def progress(total: int, desc: str, unit: str = "clip"):
 
 def note_first_compile() -> None:
     """One line on stderr where the env's numba loops (those imported so far) are not cached yet: their first use
-    on a machine compiles them for ~35 s, with nothing on screen otherwise."""
+    on a machine compiles them for ~45 s, with nothing on screen otherwise."""
     from mhc.jit import first_compile_note
 
     note = first_compile_note()

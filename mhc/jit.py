@@ -11,7 +11,7 @@ delete the users' caches (`__pycache__/*.nbi`, `*.nbc`; `make clean` does). So e
 of their own file, or name the modules whose loops they call (`compiled_after`: mhc.sim.stable_pd's, which call
 mhc.sim.dynamics' and mhc.sim.bullet_api's), and the codes below never change.
 
-A fresh machine compiles them all on first use (~35 s, silently: numba says nothing), so the commands that build
+A fresh machine compiles them all on first use (~45 s, silently: numba says nothing), so the commands that build
 an env say so first where `uncached_kernels` finds loops with no cached copy.
 """
 
@@ -78,7 +78,7 @@ def first_compile_note() -> str | None:
     """What to say before the loops imported so far are first used, where some have no cached copy (None where
     all have): the commands print it, the trainer logs it."""
     missing = uncached_kernels()
-    return f"compiling {len(missing)} numba kernels, once on this machine (~35 s; cached after)" if missing else None
+    return f"compiling {len(missing)} numba kernels, once on this machine (~45 s; cached after)" if missing else None
 
 
 # a body's joint in the loops' tables

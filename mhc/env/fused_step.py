@@ -5,7 +5,8 @@ with its state and contact reads (mhc.sim.world.step_and_read_loop), the post-ph
 (mhc.env.step_kernel) and the observations (mhc.env.observation_kernel). Here they are one loop. Why: the
 physics evicts the step's code from the caches, so after it every Python call, dispatch and temporary costs
 several times its warm price (the post-physics kernel: ~5 us warm, ~12 after the physics at N = 1). As one call,
-the env's steps/s rose 1.12x at N = 1, 1.06x at N = 4 and 1.02x at N = 64, with the same outputs bit for bit.
+with the same outputs bit for bit, bench_env_ab against the separate calls (215727d) gave in process N = 1 [1.083]
+and N = 4 [1.046], sharded 2 x 1 [1.044] and 2 x 4 [1.031] (this / before, geometric mean of both orders).
 A step whose lookahead needs directive frames not yet written (a top-up, the env's Python) leaves its
 observations to the env.
 """

@@ -44,10 +44,10 @@ class EnvConfig:
     compiled: the action map, the post-physics work (after_physics) and the observations as numba loops
     (ActionMap.to_pd_targets_compiled, mhc.env.step_kernel, mhc.env.observation_kernel; the default), equal to the
     eager torch code (compiled=False, their reference) at float32 rounding, ~1.8x the env steps/s of an evaluation's
-    32 envs: with the sampler's kernels ~35 s to compile on a machine's first use, ~1 s to load from numba's cache
+    32 envs: with the sampler's kernels ~45 s to compile on a machine's first use, ~1 s to load from numba's cache
     after that; fused_step: a compiled env whose physics is all in this process (workers = 1, the batched stable PD
     through PyBullet's C API) steps through one numba call of all of them (mhc.env.fused_step: the same outputs bit
-    for bit, 1.12x the steps/s at N = 1); False: one call each (as over physics workers), for timing the parts."""
+    for bit, 1.08x the steps/s at N = 1); False: one call each (as over physics workers), for timing the parts."""
 
     horizon: int = 10
     episode_length: int = 300
