@@ -61,14 +61,20 @@ class PartTimer:
 
         return timed
 
-    def twice(self, name: str, function):
-        """function, timed as part `name`, then run and timed again on the same arguments."""
+    def twice(self, name: str, function, keep=None):
+        """function, timed as part `name`, then run and timed again on the same arguments; keep: an array the
+        function changes (the post-physics kernel advances the env's clock), put back as it was before the rerun."""
 
         def timed(*args, **kwargs):
+            kept = None if keep is None else keep.copy()
             start = time.perf_counter()
             result = function(*args, **kwargs)
             middle = time.perf_counter()
+            if keep is not None:
+                after, keep[:] = keep.copy(), kept
             function(*args, **kwargs)
+            if keep is not None:
+                keep[:] = after
             self.first[name] += middle - start
             self.again[name] += time.perf_counter() - middle
             return result
@@ -96,16 +102,20 @@ def stable_pd_seconds(timer: PartTimer) -> float:
     return timer.first[STABLE_PD] + sum(timer.first[name] for name in BATCHED.values())
 
 
-def instrument(env: HumanoidVecEnv, timer: PartTimer) -> None:
-    """Wrap the env's physics, reads and kernels in timers (instance attributes, so nothing else changes)."""
+def instrument(env: HumanoidVecEnv, timer: PartTimer) -> bool:
+    """Wrap the env's physics, reads and kernels in timers (instance attributes, so nothing else changes); returns
+    whether the physics and its reads are one call (BulletWorld.step_and_read), timed as one part."""
     world = env.pool.world
-    time_physics(world, timer, "step_flat")
-    world.read_state = timer.twice("state read", world.read_state)
-    world.ground_contacts = timer.twice("contact read", world.ground_contacts)
+    one_call = world.step_and_read_arguments(env.pool.state, env.pool.contacts) is not None
+    time_physics(world, timer, "step_and_read" if one_call else "step_flat")
+    if not one_call:
+        world.read_state = timer.twice("state read", world.read_state)
+        world.ground_contacts = timer.twice("contact read", world.ground_contacts)
     env._start_next = timer.once("resets", env._start_next)
     env._write_ahead = timer.once("top-ups", env._write_ahead)
     env.actions.to_pd_targets_compiled = timer.twice("action kernel", env.actions.to_pd_targets_compiled)
-    env._after_physics = timer.twice("post-physics kernel", env._after_physics)
+    env._after_physics = timer.twice("post-physics kernel", env._after_physics, keep=env._views.t)
+    return one_call
 
 
 def main() -> None:
@@ -128,7 +138,7 @@ def main() -> None:
     fused = args.solver == "batched" and env.pool.world._calls is not None
     loop = EnvLoop(env)  # compiles the kernels
     timer = PartTimer()
-    instrument(env, timer)
+    reads_inside = instrument(env, timer)
     sampler = EpisodeSampler(mplus, p_fallen=0.0, seed=0)
     references = {
         "replay": ReplayLoop(args.n, pickle.dumps(sampler), replace(config, physics=bare)),
@@ -168,7 +178,7 @@ def main() -> None:
     print(f"N = {args.n}, in-process, compiled kernels, random actions; ms a control step, medians of {args.rounds} "
           f"rounds of {args.seconds:g} s (the env's step without the repeated runs)")  # fmt: skip
     print(f"{'part':<26} {'in the step':>12} {'again at once':>14} {'ratio':>6}")
-    print(f"{PHYSICS:<26} {median[f'{PHYSICS} first']:>12.2f}")
+    print(f"{PHYSICS + (' and reads' if reads_inside else ''):<26} {median[f'{PHYSICS} first']:>12.2f}")
     if fused:  # mhc.sim.stable_pd.substeps_of_arrays: the reads, torques, sends and steps in one call, not timed apart
         print(f"{STABLE_PD + ' (batched)':<26} {'(inside the physics: one compiled call through the C API)':>12}")
     else:
@@ -179,7 +189,10 @@ def main() -> None:
             print(f"{name:<26} {median[f'{name} first']:>12.2f}")
     for name in TWICE:
         first, again = median[f"{name} first"], median[f"{name} again"]
-        print(f"{name:<26} {first:>12.2f} {again:>14.2f} {first / again:>6.2f}")
+        if reads_inside and name in ("state read", "contact read"):
+            print(f"{name:<26} {'(inside the physics call)':>12}")
+        else:
+            print(f"{name:<26} {first:>12.2f} {again:>14.2f} {first / again:>6.2f}")
     for name in ONCE:
         print(f"{name:<26} {median[f'{name} first']:>12.2f}")
     print(f"{'rest (Python between)':<26} {median['rest']:>12.2f}")
