@@ -304,11 +304,16 @@ def after_physics_of_arrays(arrays: list | tuple, flags: np.ndarray | None = Non
     t by one first, in the kernel (the env's clock for the step: as a numpy call of its own it took ~8-10 us at
     N = 1, in the caches' state of a step)."""
     flags = np.empty((2, arrays[9].shape[0]), np.bool_) if flags is None else flags
-    return loop_outputs(*after_physics_arrays(arrays, flags, tick), flags)
+    frames, floats = after_physics_arrays(arrays, flags, tick)
+    # a tensor from each numpy row: the outputs' wrapping took 16 us at N = 1 after the physics against 25 with torch's
+    # unbind of the (8, N) tensor (bench_env_ab in process N = 1: 1.006, within the noise)
+    return {"frames": torch.from_numpy(frames), **dict(zip(FLOATS, map(torch.from_numpy, floats), strict=True)),
+            "fall": torch.from_numpy(flags[0]), "invalid": torch.from_numpy(flags[1])}  # fmt: skip
 
 
 def after_physics_arrays(arrays: list | tuple, flags: np.ndarray, tick: bool) -> tuple[np.ndarray, np.ndarray]:
-    """after_physics_of_arrays' frames (N, F) and FLOATS (8, N) as the loop writes them, and flags."""
+    """after_physics_of_arrays without tensors: frames (N, F) and the FLOATS (8, N) as the loop writes them (fall and
+    invalid into flags); the env's separate calls take these."""
     n = arrays[9].shape[0]
     frames, floats = np.empty((n, LAYOUT.size), np.float32), np.empty((len(FLOATS), n), np.float32)
     bad = after_physics_loop(*arrays, *TABLES, tick, frames, floats, flags)
@@ -321,14 +326,6 @@ def outside_directive_error(env: int, t: np.ndarray, directive: np.ndarray) -> V
     """after_physics_loop's failure: env's time t is outside its directive's frames."""
     return ValueError(f"step kernel: env {env} at time {int(t[env])} does not fit its {directive.shape[1]} directive "
                       f"frames")  # fmt: skip
-
-
-def loop_outputs(frames: np.ndarray, floats: np.ndarray, flags: np.ndarray) -> dict[str, torch.Tensor]:
-    """after_physics_of_arrays' tensors of after_physics_loop's outputs, viewed."""
-    # a tensor from each numpy row: the outputs' wrapping took 16 us at N = 1 after the physics against 25 with torch's
-    # unbind of the (8, N) tensor (bench_env_ab in process N = 1: 1.006, within the noise)
-    return {"frames": torch.from_numpy(frames), **dict(zip(FLOATS, map(torch.from_numpy, floats), strict=True)),
-            "fall": torch.from_numpy(flags[0]), "invalid": torch.from_numpy(flags[1])}  # fmt: skip
 
 
 @compiled
