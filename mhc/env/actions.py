@@ -48,6 +48,15 @@ def action_array(action, num_envs: int) -> np.ndarray:
     return _action_tensor(action, num_envs).contiguous().numpy()
 
 
+def checked_action_array(action, num_envs: int) -> np.ndarray:
+    """action_array with the finiteness checked too (numpy's check, as checked_actions' is), for a caller that hands
+    the actions on: the sharded env, whose workers' errors would name only their own rows."""
+    array = action_array(action, num_envs)
+    if not np.isfinite(array).all():
+        raise non_finite_error(array)
+    return array
+
+
 def _action_tensor(action, num_envs: int) -> torch.Tensor:
     action = torch.as_tensor(action).detach().float().cpu()  # the env and its kernels run on the CPU
     if action.shape != (num_envs, spec.NUM_DOFS):

@@ -62,7 +62,7 @@ class FusedStep:
     def __init__(self, action_map: ActionMap, pool: PhysicsPool, views, horizon: int, observation_size: int):
         if pool.step_call() is None:
             raise ValueError("a fused step needs a physics pool whose step is one compiled call (see step_call)")
-        self.pool, self.views, self.horizon = pool, views, horizon
+        self.pool, self.views = pool, views
         n = views.t.shape[0]
         self.shapes = {"clipped": (n, spec.NUM_DOFS), "frames": (n, LAYOUT.size),
                        "floats": (len(step_kernel.FLOATS), n), "obs": (n, observation_size)}  # fmt: skip

@@ -17,8 +17,8 @@ import pickle
 import numpy as np
 import torch
 
-from mhc.env.actions import action_array, non_finite_error
-from mhc.env.vec_env import STEP_FLOATS, EnvConfig, HumanoidVecEnv, step_outputs
+from mhc.env.actions import checked_action_array
+from mhc.env.vec_env import STEP_FLAG_ROWS, STEP_FLOAT_ROWS, EnvConfig, HumanoidVecEnv, step_outputs
 from mhc.ipc import (
     SPIN_SECONDS,
     Doorbell,
@@ -49,7 +49,6 @@ class _Rows:
 
     def __init__(self, arrays: dict, rows: slice):
         self.views = {name: array[rows] for name, array in arrays.items()}
-        self.floats, self.flags = ("reward", *STEP_FLOATS), ("fall", "invalid", "timeout", "done")  # StepArrays' rows
         self.action = self.views["action"]  # the caller writes each step's actions here
 
 
@@ -61,10 +60,9 @@ def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
     elif command == "step":  # the env's arrays, not its tensors: each tensor made after the physics cost ~2 us
         out = env.step_arrays(mine.action)
         views["obs"][:], views["frames"][:], views["fallen_start"][:] = out.obs, out.frames, out.fallen_start
-        for name, values in zip(mine.floats, out.floats, strict=True):
-            views[name][:] = values
-        for name, values in zip(mine.flags, out.flags, strict=True):
-            views[name][:] = values
+        for names, rows in ((STEP_FLOAT_ROWS, out.floats), (STEP_FLAG_ROWS, out.flags)):
+            for name, values in zip(names, rows, strict=True):
+                views[name][:] = values
         ended = np.flatnonzero(out.flags[3])  # final_obs: obs itself but where an episode ended, only those rows
         if len(ended):
             views["final_obs"][ended] = out.final_obs[ended]
@@ -206,10 +204,7 @@ class ShardedVecEnv:
 
     def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """One control step of every env with actions (N, 28); see HumanoidVecEnv.step."""
-        action = action_array(action, self.num_envs)  # checked here: a worker's error would name only its own rows
-        if not np.isfinite(action).all():
-            raise non_finite_error(action)
-        self.shared.arrays["action"][:] = action
+        self.shared.arrays["action"][:] = checked_action_array(action, self.num_envs)
         self._run("step")
         info = {name: torch.from_numpy(array.copy()) for name, array in self._outputs}
         obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")

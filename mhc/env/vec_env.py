@@ -106,12 +106,14 @@ class BufferViews(NamedTuple):
 
 STEP_FLOATS = step_kernel.FLOATS[1:]  # the info's: "tracking", "r_height", ..., "energy", "torque_l1"
 STEP_FLAGS = ("fall", "timeout", "invalid", "fallen_start")
+STEP_FLOAT_ROWS = step_kernel.FLOATS  # StepArrays.floats' rows: the reward, then STEP_FLOATS
+STEP_FLAG_ROWS = ("fall", "invalid", "timeout", "done")  # StepArrays.flags' rows, as _after_physics writes them
 
 
 class StepArrays(NamedTuple):
     """HumanoidVecEnv.step_arrays' outputs: obs (N, O) (of the new episode where one ended), final_obs (N, O)
-    (before the auto-resets), frames (N, F), floats (8, N) (step_kernel.FLOATS: the reward, then STEP_FLOATS), flags
-    (4, N) (fall, invalid, timeout, done) and fallen_start (N,)."""
+    (before the auto-resets), frames (N, F), floats (8, N) (rows STEP_FLOAT_ROWS), flags (4, N) (rows
+    STEP_FLAG_ROWS) and fallen_start (N,)."""
 
     obs: np.ndarray
     final_obs: np.ndarray
