@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from mhc.env.actions import checked_action_array
-from mhc.env.vec_env import STEP_FLAG_ROWS, STEP_FLOAT_ROWS, EnvConfig, HumanoidVecEnv, step_outputs
+from mhc.env.vec_env import STEP_FLAG_ROWS, STEP_FLOAT_ROWS, STEP_FLOATS, EnvConfig, HumanoidVecEnv, step_outputs
 from mhc.ipc import (
     SPIN_SECONDS,
     Doorbell,
@@ -36,11 +36,19 @@ _STEP = 1  # a step's doorbell code: its data (the actions, the outputs) is all 
 
 
 def _shapes(num_envs: int, observation_size: int) -> dict[str, tuple[tuple[int, ...], type]]:
-    numpy_dtype = {torch.float32: np.float32, torch.bool: np.bool_}
-    shapes = {name: ((num_envs, *shape), numpy_dtype[dtype]) for name, (shape, dtype) in
-              step_outputs(observation_size).items()}  # fmt: skip
+    """The shared block: the actions, and step's outputs as StepArrays holds them (a step's numbers per env as the
+    rows of one floats and one flags array: a shard writes, and the caller copies out, 5 arrays instead of 15,
+    each a few us after the physics)."""
+    outputs = step_outputs(observation_size)
+    shapes = {name: ((num_envs, *outputs[name][0]), np.float32) for name in ("obs", "final_obs", "frames")}
+    shapes["floats"] = ((len(STEP_FLOAT_ROWS), num_envs), np.float32)
+    shapes["flags"] = ((len(STEP_FLAG_ROWS), num_envs), np.bool_)
+    shapes["fallen_start"] = ((num_envs,), np.bool_)
     shapes["action"] = ((num_envs, 28), np.float32)
     return shapes
+
+
+_BY_ROW = ("floats", "flags")  # (rows, num_envs): a shard's share is a slice of columns
 
 
 class _Rows:
@@ -48,7 +56,7 @@ class _Rows:
     lookup and slice of a view cost a few us)."""
 
     def __init__(self, arrays: dict, rows: slice):
-        self.views = {name: array[rows] for name, array in arrays.items()}
+        self.views = {name: array[:, rows] if name in _BY_ROW else array[rows] for name, array in arrays.items()}
         self.action = self.views["action"]  # the caller writes each step's actions here
 
 
@@ -60,9 +68,7 @@ def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
     elif command == "step":  # the env's arrays, not its tensors: each tensor made after the physics cost ~2 us
         out = env.step_arrays(mine.action)
         views["obs"][:], views["frames"][:], views["fallen_start"][:] = out.obs, out.frames, out.fallen_start
-        for names, rows in ((STEP_FLOAT_ROWS, out.floats), (STEP_FLAG_ROWS, out.flags)):
-            for name, values in zip(names, rows, strict=True):
-                views[name][:] = values
+        views["floats"][:], views["flags"][:] = out.floats, out.flags
         ended = np.flatnonzero(out.flags[3])  # final_obs: obs itself but where an episode ended, only those rows
         if len(ended):
             views["final_obs"][ended] = out.final_obs[ended]
@@ -138,9 +144,8 @@ class ShardedVecEnv:
         self.num_envs, self.config = num_envs, config
         self.observation_size = HumanoidVecEnv.observation_size_for(config)
         self.shared = SharedArrays(_shapes(num_envs, self.observation_size))
-        # what a step copies out (final_obs only where an episode ended), listed once
-        self._outputs = [(name, self.shared.arrays[name]) for name in step_outputs(self.observation_size)
-                         if name != "final_obs"]  # fmt: skip
+        # what a step copies out (final_obs only where an episode ended), looked up once
+        self._outputs = tuple(self.shared.arrays[name] for name in ("obs", "frames", "floats", "flags", "fallen_start"))
         self.rows = split_rows(num_envs, shards)
         self.local, self._local_rows = None, None  # shard 0's env and rows, where it runs here
         self.procs, self.conns, self.bells, self._blowups = [], [], [], [0] * shards
@@ -206,10 +211,12 @@ class ShardedVecEnv:
         """One control step of every env with actions (N, 28); see HumanoidVecEnv.step."""
         self.shared.arrays["action"][:] = checked_action_array(action, self.num_envs)
         self._run("step")
-        info = {name: torch.from_numpy(array.copy()) for name, array in self._outputs}
-        obs, reward, done = info.pop("obs"), info.pop("reward"), info.pop("done")
-        info["final_obs"] = self._final_obs(obs, done)
-        info["blowups"] = self.blowups
+        obs, frames, floats, flags, fallen_start = (torch.from_numpy(array.copy()) for array in self._outputs)
+        reward, *terms = floats.unbind()  # views of one copy: one tensor each cost about as much as a copy
+        fall, invalid, timeout, done = flags.unbind()
+        info = dict(zip(STEP_FLOATS, terms, strict=True))
+        info.update({"fall": fall, "invalid": invalid, "timeout": timeout, "final_obs": self._final_obs(obs, done),
+                     "fallen_start": fallen_start, "frames": frames, "blowups": self.blowups})  # fmt: skip
         return obs, reward, done, info
 
     def _final_obs(self, obs: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
