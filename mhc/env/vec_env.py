@@ -192,8 +192,9 @@ class HumanoidVecEnv:
         self.written = torch.zeros(n, dtype=torch.long)  # directive frames written so far (padding included)
         self.recipes: list = [None] * n  # a drawn episode's recipe, while frames of it are still to be written
         self.t = torch.zeros(n, dtype=torch.long)
-        self.frames = torch.zeros(n, LAYOUT.size)
-        self.prev_action = torch.zeros(n, 28)
+        # every env's current pose and last (clipped) actions, as the arrays each step replaces (the frames and
+        # prev_action properties view them): two tensors made each step cost ~5 us at N = 1 after the physics
+        self._frames, self._prev_action = np.zeros((n, LAYOUT.size), np.float32), np.zeros((n, 28), np.float32)
         self.terminate_on_fall = torch.full((n,), config.early_termination)
         keep = int(round(n * config.no_termination_fraction))
         if keep:
@@ -218,6 +219,16 @@ class HumanoidVecEnv:
         """Length of one observation under a config."""
         return POSE_SIZE + lookahead_size(config.horizon)
 
+    @property
+    def frames(self) -> torch.Tensor:
+        """(N, F) every env's current pose in the layout (a view of this step's array; the next step makes another)."""
+        return torch.from_numpy(self._frames)
+
+    @property
+    def prev_action(self) -> torch.Tensor:
+        """(N, 28) the actions of the last step, clipped (zero after a reset); a view, as frames is."""
+        return torch.from_numpy(self._prev_action)
+
     # -- episodes -------------------------------------------------------------------------------------------
 
     def reset(self) -> torch.Tensor:
@@ -236,7 +247,7 @@ class HumanoidVecEnv:
             return self.observe(rows).numpy()
         # the kernel without observe's checks and tensors (rows are this env's): ~50 us less a reset at N = 1
         obs = np.empty((len(rows), self.observation_size), np.float32)
-        observation_kernel.observe_of_arrays(self.frames.numpy()[rows], self._views.look, rows, self._views.t,
+        observation_kernel.observe_of_arrays(self._frames[rows], self._views.look, rows, self._views.t,
                                              self.config.horizon, obs)  # fmt: skip
         return obs
 
@@ -262,10 +273,10 @@ class HumanoidVecEnv:
             self._put_frames(rows, 0, chunk.directive, chunk.look, frame_mask(episodes), length)
         # prev_action and frames are replaced each step, so they have no lasting views; frames, which the last step
         # handed out as info["frames"] (not a copy), is written in a copy
-        self.prev_action.numpy()[rows] = 0.0
-        frames = self.frames.numpy().copy()
+        self._prev_action[rows] = 0.0
+        frames = self._frames.copy()
         frames[rows] = episodes.init.numpy()
-        self.frames = torch.from_numpy(frames)
+        self._frames = frames
         self.pool.reset(rows, chunk.init_state)
 
     def _write_ahead(self, env_ids: np.ndarray) -> None:
@@ -382,7 +393,7 @@ class HumanoidVecEnv:
             # torch's small operations ran ~3x slower
             frames, floats, flags, obs, ended = self._after_physics(clipped, target_quat)
             clipped = clipped.numpy()
-        self.frames, self.prev_action = torch.from_numpy(frames), torch.from_numpy(clipped)
+        self._frames, self._prev_action = frames, clipped
         return frames, floats, flags, obs, ended
 
     def _auto_reset(self, obs: np.ndarray, flags: np.ndarray, ended: int) -> np.ndarray:
@@ -400,7 +411,7 @@ class HumanoidVecEnv:
         """The physics and everything after it as the fused step does them (one call; the top-up, where due, and the
         observations after it here); returns the clipped actions and what _after_physics returns."""
         clipped, frames, floats, flags, obs, ended, due = self._fused(action_array(action, self.num_envs),
-                                                                      self.prev_action.numpy())  # fmt: skip
+                                                                      self._prev_action)  # fmt: skip
         if due:
             self._top_up()
             observation_kernel.observe_of_arrays(frames, self._views.look, self._all_rows, self._views.t,
@@ -434,7 +445,7 @@ class HumanoidVecEnv:
         # The post-physics kernel reads each env's frame t, which is always written (a step's top-up writes the
         # frames up to t + horizon), so the top-up of the observations' frames t + 1..t + horizon comes after it
         frames, floats = step_kernel.after_physics_arrays((*state, pool.contacts, views.directive, views.mask, views.t,
-                                                           action.numpy(), self.prev_action.numpy(),
+                                                           action.numpy(), self._prev_action,
                                                            views.terminate_on_fall, torque), flags, True)  # fmt: skip
         ended, due = step_kernel.episode_ends(views.t, views.last_frame, views.written, views.directive.shape[1],
                                               self.config.horizon, flags)  # fmt: skip
@@ -462,7 +473,7 @@ class HumanoidVecEnv:
         from its observation kernel, as its steps' are."""
         rows = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
         if self.config.compiled:
-            frames = torch.from_numpy(self.frames.numpy()[rows])
+            frames = torch.from_numpy(self._frames[rows])
             return observation_kernel.observe(frames, self.look, self.t, self.config.horizon, rows=rows)
         ids = torch.from_numpy(rows)
         return observation(self.frames[ids], self.look, ids, self.t[ids], self.config.horizon)
@@ -490,7 +501,7 @@ class HumanoidVecEnv:
         if "written" not in state:  # a snapshot from before drawn episodes: every directive written whole
             state = {**state, "written": torch.full_like(self.written, self.directive.shape[1]),
                      "recipes": [None] * self.num_envs}  # fmt: skip
-        self.frames = self.frames.clone()  # the last step handed this one out as info["frames"]
+        self._frames = self._frames.copy()  # the last step handed this one out as info["frames"]
         for name in self._BUFFERS:
             if getattr(self, name).shape != state[name].shape:
                 raise ValueError(f"env {name} {tuple(state[name].shape)} does not fit this env's "
