@@ -1,6 +1,6 @@
-"""PyBullet's C API called from numba: a world's state reads, torque sends, steps and ground contacts for all its
-humanoids in one compiled call each (mhc.sim.stable_pd.substeps_of_arrays runs a control step's substeps in one), where
-PyBullet's Python functions cost a call (and a tuple of tuples built) per humanoid.
+"""PyBullet's C API called from numba: a world's state reads, torque sends, steps, ground contacts and resets for
+all its humanoids in one compiled call each (mhc.sim.stable_pd.substeps_of_arrays runs a control step's substeps in
+one), where PyBullet's Python functions cost a call (and a tuple of tuples built) per humanoid.
 
 pybullet's module exports its C API (the b3... functions of PhysicsClientC_API.h) but not the handle of a client
 it connected: that sits in its static table `sPhysicsClients1`, indexed by client id, which this module finds by
@@ -13,7 +13,8 @@ steps one world each way).
 A read asks once per humanoid for the actual state (base position, orientation and velocities, and every joint's
 position and velocity, where PyBullet's getBasePositionAndOrientation, getBaseVelocity and getJointStatesMultiDof
 ask three times); a send sets each DoF's torque in one TORQUE_CONTROL command, as setJointMotorControlMultiDofArray
-does. Functions are passed to the loops as addresses and called through `_c_call`, so the compiled loops hold no
+does; a reset sends a humanoid the three pose commands of resetBasePositionAndOrientation, resetBaseVelocity and
+resetJointStatesMultiDof. Functions are passed to the loops as addresses and called through `_c_call`, so the compiled loops hold no
 process-specific address and stay cacheable.
 """
 
@@ -37,10 +38,15 @@ CALLS_VARIABLE = "MHC_BULLET_CALLS"  # "python": PyBullet's Python calls even wh
 _FUNCTIONS = ("b3RequestActualStateCommandInit", "b3SubmitClientCommandAndWaitStatus", "b3GetStatusActualState",
               "b3JointControlCommandInit2", "b3JointControlSetDesiredForceTorque", "b3InitStepSimulationCommand",
               "b3InitRequestContactPointInformation", "b3SetContactFilterBodyA", "b3GetContactPointInformation",
-              "b3GetStatusType", "b3GetNumBodies", "b3CanSubmitCommand")  # fmt: skip
+              "b3GetStatusType", "b3CreatePoseCommandInit", "b3CreatePoseCommandSetBasePosition",
+              "b3CreatePoseCommandSetBaseOrientation", "b3CreatePoseCommandSetBaseLinearVelocity",
+              "b3CreatePoseCommandSetBaseAngularVelocity", "b3CreatePoseCommandSetJointPositionMultiDof",
+              "b3CreatePoseCommandSetJointVelocityMultiDof", "b3GetNumBodies", "b3CanSubmitCommand")  # fmt: skip
 # their positions in the address array the loops take (the last two are called from Python only)
 _ACTUAL_STATE, _SUBMIT, _GET_ACTUAL_STATE, _CONTROL, _SET_TORQUE, _STEP, _CONTACTS, _FILTER_A, _GET_CONTACTS, _TYPE = (
     range(10))  # fmt: skip
+_POSE, _POSE_POSITION, _POSE_ORIENTATION, _POSE_LINEAR, _POSE_ANGULAR, _POSE_JOINT_POSITION, _POSE_JOINT_VELOCITY = (
+    range(10, 17))  # fmt: skip
 # b3ContactPointData: five ints, then doubles (positions on A and B, normal, distance, normal force, friction);
 # where the ids sit, and the record sizes of pybullet versions with and without the friction fields
 _BODY_B, _LINK_B, _RECORD_SIZES = 8, 16, (176, 112)
@@ -98,6 +104,10 @@ _ptr_of_ptr = _c_call("pp")  # b3InitStepSimulationCommand, b3InitRequestContact
 _void_of_ptr_int = _c_call("vpi")  # b3SetContactFilterBodyA
 _int_of_ptr = _c_call("ip")  # b3GetStatusType
 _void_of_2ptr = _c_call("vpp")  # b3GetContactPointInformation
+_int_of_ptr_3double = _c_call("ipddd")  # b3CreatePoseCommandSetBasePosition
+_int_of_ptr_4double = _c_call("ipdddd")  # b3CreatePoseCommandSetBaseOrientation
+_int_of_2ptr = _c_call("ipp")  # b3CreatePoseCommandSetBaseLinearVelocity, b3CreatePoseCommandSetBaseAngularVelocity
+_int_of_2ptr_int_ptr_int = _c_call("ippipi")  # b3CreatePoseCommandSetJoint{Position,Velocity}MultiDof
 
 
 @intrinsic
@@ -175,6 +185,37 @@ def ground_contacts(fns, handle, plane, done, record_size, row_of_body, body_of_
 
 
 @compiled
+def reset_bodies(fns, handle, bodies, table, velocities, joints, position_slices, velocity_slices):
+    """Put humanoid k (body id bodies[k]) in row k of table (K, 13 + W) float64: its base's position, orientation,
+    linear and angular velocity, then joint m's position at 13 + position_slices[m] (start, end), with row k of
+    velocities (K, 28) float64 (joint m's at velocity_slices[m]). Both C-contiguous. Each humanoid gets the commands
+    PyBullet's resetBasePositionAndOrientation, resetBaseVelocity and resetJointStatesMultiDof send, in that order.
+    Returns 0, or k + 1 for the first humanoid a command of which was not answered."""
+    for k in range(bodies.shape[0]):
+        body = bodies[k]
+        row, vel = table.ctypes.data + 8 * k * table.shape[1], velocities.ctypes.data + 8 * k * velocities.shape[1]
+        command = _ptr_of_int(fns[_POSE], (handle, body))
+        _int_of_ptr_3double(fns[_POSE_POSITION], (command, table[k, 0], table[k, 1], table[k, 2]))
+        _int_of_ptr_4double(fns[_POSE_ORIENTATION], (command, table[k, 3], table[k, 4], table[k, 5], table[k, 6]))
+        if _ptr_of_2ptr(fns[_SUBMIT], (handle, command)) == 0:
+            return k + 1
+        command = _ptr_of_int(fns[_POSE], (handle, body))
+        _int_of_2ptr(fns[_POSE_LINEAR], (command, row + 8 * 7))
+        _int_of_2ptr(fns[_POSE_ANGULAR], (command, row + 8 * 10))
+        if _ptr_of_2ptr(fns[_SUBMIT], (handle, command)) == 0:
+            return k + 1
+        command = _ptr_of_int(fns[_POSE], (handle, body))
+        for m in range(joints.shape[0]):
+            a, b = position_slices[m, 0], position_slices[m, 1]
+            _int_of_2ptr_int_ptr_int(fns[_POSE_JOINT_POSITION], (handle, command, joints[m], row + 8 * (13 + a), b - a))
+            c, d = velocity_slices[m, 0], velocity_slices[m, 1]
+            _int_of_2ptr_int_ptr_int(fns[_POSE_JOINT_VELOCITY], (handle, command, joints[m], vel + 8 * c, d - c))
+        if _ptr_of_2ptr(fns[_SUBMIT], (handle, command)) == 0:
+            return k + 1
+    return 0
+
+
+@compiled
 def step(fns, handle):
     """One stepSimulation."""
     _ptr_of_2ptr(fns[_SUBMIT], (handle, _ptr_of_ptr(fns[_STEP], (handle,))))
@@ -229,8 +270,8 @@ def _handle(client: int) -> int | None:
 
 def _addresses(library: ctypes.CDLL) -> np.ndarray:
     """The loops' functions' addresses, in _FUNCTIONS' order."""
-    return np.array([ctypes.cast(getattr(library, name), ctypes.c_void_p).value for name in _FUNCTIONS[:_TYPE + 1]],
-                    dtype=np.int64)  # fmt: skip
+    loops = _FUNCTIONS[: _POSE_JOINT_VELOCITY + 1]
+    return np.array([ctypes.cast(getattr(library, name), ctypes.c_void_p).value for name in loops], dtype=np.int64)
 
 
 @cache

@@ -230,8 +230,19 @@ class BulletWorld:
     def reset_many(self, indices, state: SimState, rows) -> None:
         """Put humanoids `indices` in rows `rows` of `state` (pose and velocities): the base frames and joint
         targets converted for all of them at once, then per humanoid every joint's position and velocity in one
-        batched PyBullet reset."""
-        self.apply_resets(self.reset_commands(indices, state, rows))
+        batched PyBullet reset (through the C API where it is reached: PyBullet's three calls a humanoid, and the
+        lists they take, cost ~65 us of a ~355 us episode start at N = 1)."""
+        if self._calls is None:
+            self.apply_resets(self.reset_commands(indices, state, rows))
+            return
+        rows, indices = np.asarray(rows, dtype=np.int64), np.asarray(indices, dtype=np.int64)
+        failed = _reset_through_api(self._calls.functions, self._calls.handle, self._body_ids, rows, indices,
+                                    *state.arrays(), self._base_com, self.offsets, self._joint_kinds,
+                                    self._joint_columns, self._joint_ids, *self._reset_slices,
+                                    np.empty((len(rows), 13 + self._position_width)), self._raw_fresh)  # fmt: skip
+        if failed:
+            raise RuntimeError(f"PyBullet did not take the reset of humanoid {indices[failed - 1]} "
+                               f"(body {self._body_ids[indices[failed - 1]]})")  # fmt: skip
 
     def reset_commands(self, indices, state: SimState, rows) -> list[tuple]:
         """What reset_many sends PyBullet for each humanoid (its index, base position, orientation, linear and
@@ -403,6 +414,10 @@ class BulletWorld:
         self._velocity_slices = list(zip([0, *dof_ends[:-1]], dof_ends, strict=True))
         cut_dofs = itemgetter(*(slice(a, b) for a, b in self._velocity_slices))
         self._cut_dofs = lambda row: list(cut_dofs(row))
+        # the C API resets' tables: each joint's PyBullet index, its (start, end) in a flat target row and in the DoFs
+        self._joint_ids = np.array(self.joints, dtype=np.int64)
+        self._reset_slices = (np.array(self._target_slices, dtype=np.int64).reshape(-1, 2),
+                              np.array(self._velocity_slices, dtype=np.int64).reshape(-1, 2))  # fmt: skip
 
     def read_state(self, out: SimState | None = None, indices: np.ndarray | None = None) -> SimState:
         """Every humanoid's state (or only those in `indices`) as numpy arrays (N, ...), written into `out` when
@@ -636,6 +651,21 @@ def step_and_read_loop(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, s
     if bullet_api.ground_contacts(fns, handle, plane, done, record_size, row_of_id, body_of_link, info, contacts) < 0:
         return -1
     return 0
+
+
+@compiled_after(bullet_api)
+def _reset_through_api(fns, handle, bodies, rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel,
+                       com, offsets, kinds, columns, joints, position_slices, velocity_slices, table, fresh):  # fmt: skip
+    """BulletWorld.reset_many through the C API: _reset_rows into table (K, 13 + W), then bullet_api.reset_bodies of
+    humanoids indices with the DoF velocities at rows; their kept raw reads marked stale. Returns reset_bodies'."""
+    _reset_rows(rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat, com, offsets, kinds, columns, table)
+    velocities = np.empty((rows.shape[0], dof_vel.shape[1]))
+    bodies_of = np.empty(rows.shape[0], dtype=np.int64)
+    for k in range(rows.shape[0]):
+        velocities[k] = dof_vel[rows[k]]
+        bodies_of[k] = bodies[indices[k]]
+        fresh[indices[k]] = False
+    return bullet_api.reset_bodies(fns, handle, bodies_of, table, velocities, joints, position_slices, velocity_slices)
 
 
 @compiled

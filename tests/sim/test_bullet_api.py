@@ -10,8 +10,9 @@ import pybullet as p
 import pytest
 
 from mhc.humanoid import spec
+from mhc.kinematics import dof_slots
 from mhc.sim import bullet_api
-from mhc.sim.world import BulletWorld, PhysicsConfig, empty_state
+from mhc.sim.world import BulletWorld, PhysicsConfig, SimState, empty_state
 
 linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the client table is found in ELF files")
 
@@ -155,6 +156,57 @@ def test_the_fused_step_and_read_gives_what_pybullets_calls_give_after_every_ste
             np.testing.assert_allclose(ours.torque_l1, theirs.torque_l1, rtol=1e-14)
             touched = touched or bool(contacts[:, 1:].any())
         assert touched and np.abs(state.root_lin_vel).max() > 0.1  # fallen: the test saw motion and contacts
+    finally:
+        ours.close()
+        theirs.close()
+
+
+def _random_state(n: int, rng: np.random.Generator) -> SimState:
+    """States of n humanoids with every field in play: a turned, moving base, random joint rotations (the hinges'
+    twist about +y, as the world's humanoid has them) and DoF velocities."""
+    state = empty_state(n)
+    state.root_pos[:] = rng.uniform(-0.5, 0.5, (n, 3)) + [0.0, 0.0, 1.2]
+    quat = rng.normal(size=(n, 4))
+    state.root_quat[:] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    state.root_lin_vel[:], state.root_ang_vel[:] = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    joints = rng.normal(size=(n, spec.NUM_BODIES, 4))
+    state.joint_quat[:] = joints / np.linalg.norm(joints, axis=-1, keepdims=True)
+    for body, kind, _ in dof_slots():
+        if kind == "hinge":
+            angle = rng.uniform(-1.0, 1.0, n)
+            state.joint_quat[:, body] = np.stack([0 * angle, np.sin(angle / 2), 0 * angle, np.cos(angle / 2)], 1)
+    state.dof_vel[:] = rng.normal(size=(n, spec.NUM_DOFS))
+    return state
+
+
+@linux
+def test_resets_through_the_c_api_put_pybullet_where_its_python_calls_do():
+    """Mid-run resets of some humanoids (in another order than their rows) to random states: PyBullet's own reads
+    of every humanoid, then 10 steps on, equal bit for bit whether the resets went through the C API's pose
+    commands or resetBasePositionAndOrientation, resetBaseVelocity and resetJointStatesMultiDof."""
+    ours, theirs = _started(4, c_api=True), _started(4, c_api=False)
+    try:
+        rng = np.random.default_rng(5)
+        for _ in range(5):
+            targets = _random_targets(ours, rng)
+            ours.step_flat(targets)
+            theirs.step_flat(targets)
+        state, indices, rows = _random_state(3, rng), [3, 0, 2], [1, 2, 0]
+        for world in (ours, theirs):
+            world.reset_many(indices, state, rows)
+        for step in range(11):
+            if step:
+                targets = _random_targets(ours, rng)
+                ours.step_flat(targets)
+                theirs.step_flat(targets)
+            calls, ours._calls = ours._calls, None  # both read through PyBullet's calls
+            a, b = ours._read_raw(np.arange(4)), theirs._read_raw(np.arange(4))
+            ours._calls = calls
+            for x, y in zip(a, b, strict=True):
+                np.testing.assert_array_equal(x, y)
+            if not step:  # the reset took: humanoid 3's base is what PyBullet's own reset would be sent
+                _, *base, _, _ = ours.reset_commands([3], state, [1])[0]
+                np.testing.assert_allclose(a[0][3], np.concatenate(base), atol=1e-12)
     finally:
         ours.close()
         theirs.close()
