@@ -13,8 +13,8 @@ steps one world each way).
 A read asks once per humanoid for the actual state (base position, orientation and velocities, and every joint's
 position and velocity, where PyBullet's getBasePositionAndOrientation, getBaseVelocity and getJointStatesMultiDof
 ask three times); a send sets each DoF's torque in one TORQUE_CONTROL command, as setJointMotorControlMultiDofArray
-does; a reset sends a humanoid the three pose commands of resetBasePositionAndOrientation, resetBaseVelocity and
-resetJointStatesMultiDof. Functions are passed to the loops as addresses and called through `_c_call`, so the compiled loops hold no
+does; a reset sends a humanoid one pose command with what resetBasePositionAndOrientation, resetBaseVelocity and
+resetJointStatesMultiDof send in three. Functions are passed to the loops as addresses and called through `_c_call`, so the compiled loops hold no
 process-specific address and stay cacheable.
 """
 
@@ -188,23 +188,19 @@ def ground_contacts(fns, handle, plane, done, record_size, row_of_body, body_of_
 def reset_bodies(fns, handle, bodies, table, velocities, joints, position_slices, velocity_slices):
     """Put humanoid k (body id bodies[k]) in row k of table (K, 13 + W) float64: its base's position, orientation,
     linear and angular velocity, then joint m's position at 13 + position_slices[m] (start, end), with row k of
-    velocities (K, 28) float64 (joint m's at velocity_slices[m]). Both C-contiguous. Each humanoid gets the commands
-    PyBullet's resetBasePositionAndOrientation, resetBaseVelocity and resetJointStatesMultiDof send, in that order.
-    Returns 0, or k + 1 for the first humanoid a command of which was not answered."""
+    velocities (K, 28) float64 (joint m's at velocity_slices[m]). Both C-contiguous. Each humanoid gets one pose
+    command with all that PyBullet's resetBasePositionAndOrientation, resetBaseVelocity and resetJointStatesMultiDof
+    send in three (which leaves PyBullet in the same state bit for bit, tests/sim/test_bullet_api.py; three
+    commands cost ~12 us more a humanoid here). Returns 0, or k + 1 for the first humanoid whose command was not
+    answered."""
     for k in range(bodies.shape[0]):
         body = bodies[k]
         row, vel = table.ctypes.data + 8 * k * table.shape[1], velocities.ctypes.data + 8 * k * velocities.shape[1]
         command = _ptr_of_int(fns[_POSE], (handle, body))
         _int_of_ptr_3double(fns[_POSE_POSITION], (command, table[k, 0], table[k, 1], table[k, 2]))
         _int_of_ptr_4double(fns[_POSE_ORIENTATION], (command, table[k, 3], table[k, 4], table[k, 5], table[k, 6]))
-        if _ptr_of_2ptr(fns[_SUBMIT], (handle, command)) == 0:
-            return k + 1
-        command = _ptr_of_int(fns[_POSE], (handle, body))
         _int_of_2ptr(fns[_POSE_LINEAR], (command, row + 8 * 7))
         _int_of_2ptr(fns[_POSE_ANGULAR], (command, row + 8 * 10))
-        if _ptr_of_2ptr(fns[_SUBMIT], (handle, command)) == 0:
-            return k + 1
-        command = _ptr_of_int(fns[_POSE], (handle, body))
         for m in range(joints.shape[0]):
             a, b = position_slices[m, 0], position_slices[m, 1]
             _int_of_2ptr_int_ptr_int(fns[_POSE_JOINT_POSITION], (handle, command, joints[m], row + 8 * (13 + a), b - a))

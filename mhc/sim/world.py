@@ -231,7 +231,7 @@ class BulletWorld:
         """Put humanoids `indices` in rows `rows` of `state` (pose and velocities): the base frames and joint
         targets converted for all of them at once, then per humanoid every joint's position and velocity in one
         batched PyBullet reset (through the C API where it is reached: PyBullet's three calls a humanoid, and the
-        lists they take, cost ~65 us of a ~355 us episode start at N = 1)."""
+        lists they take, cost ~65 us of a ~355 us episode start at N = 1, the C API's one command ~27)."""
         if self._calls is None:
             self.apply_resets(self.reset_commands(indices, state, rows))
             return
