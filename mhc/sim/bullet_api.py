@@ -14,8 +14,8 @@ A read asks once per humanoid for the actual state (base position, orientation a
 position and velocity, where PyBullet's getBasePositionAndOrientation, getBaseVelocity and getJointStatesMultiDof
 ask three times); a send sets each DoF's torque in one TORQUE_CONTROL command, as setJointMotorControlMultiDofArray
 does; a reset sends a humanoid one pose command with what resetBasePositionAndOrientation, resetBaseVelocity and
-resetJointStatesMultiDof send in three. Functions are passed to the loops as addresses and called through `_c_call`, so the compiled loops hold no
-process-specific address and stay cacheable.
+resetJointStatesMultiDof send in three. Functions are passed to the loops as addresses and called through
+`_c_call`, so the compiled loops hold no process-specific address and stay cacheable.
 """
 
 from __future__ import annotations

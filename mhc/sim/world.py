@@ -654,8 +654,9 @@ def step_and_read_loop(fns, handle, bodies, q_cols, u_cols, outs, torque_mode, s
 
 
 @compiled_after(bullet_api)
-def _reset_through_api(fns, handle, bodies, rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat, dof_vel,
-                       com, offsets, kinds, columns, joints, position_slices, velocity_slices, table, fresh):  # fmt: skip
+def _reset_through_api(fns, handle, bodies, rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat,
+                       dof_vel, com, offsets, kinds, columns, joints, position_slices, velocity_slices, table,
+                       fresh):  # fmt: skip
     """BulletWorld.reset_many through the C API: _reset_rows into table (K, 13 + W), then bullet_api.reset_bodies of
     humanoids indices with the DoF velocities at rows; their kept raw reads marked stale. Returns reset_bodies'."""
     _reset_rows(rows, indices, root_pos, root_quat, lin_vel, ang_vel, joint_quat, com, offsets, kinds, columns, table)
