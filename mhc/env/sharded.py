@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from mhc.env.actions import checked_action_array
-from mhc.env.vec_env import STEP_FLAG_ROWS, STEP_FLOAT_ROWS, STEP_FLOATS, EnvConfig, HumanoidVecEnv, step_outputs
+from mhc.env.vec_env import STEP_FLAG_ROWS, STEP_FLOAT_ROWS, EnvConfig, HumanoidVecEnv, step_outputs, step_result
 from mhc.ipc import (
     SPIN_SECONDS,
     Doorbell,
@@ -212,12 +212,7 @@ class ShardedVecEnv:
         self.shared.arrays["action"][:] = checked_action_array(action, self.num_envs)
         self._run("step")
         obs, frames, floats, flags, fallen_start = (torch.from_numpy(array.copy()) for array in self._outputs)
-        reward, *terms = floats.unbind()  # views of one copy: one tensor each cost about as much as a copy
-        fall, invalid, timeout, done = flags.unbind()
-        info = dict(zip(STEP_FLOATS, terms, strict=True))
-        info.update({"fall": fall, "invalid": invalid, "timeout": timeout, "final_obs": self._final_obs(obs, done),
-                     "fallen_start": fallen_start, "frames": frames, "blowups": self.blowups})  # fmt: skip
-        return obs, reward, done, info
+        return step_result(obs, floats, flags, self._final_obs(obs, flags[3]), fallen_start, frames, self.blowups)
 
     def _final_obs(self, obs: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
         """The observations before the auto-resets: obs itself where no episode ended (as HumanoidVecEnv gives

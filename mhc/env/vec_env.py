@@ -132,6 +132,19 @@ def step_outputs(observation_size: int) -> dict[str, tuple[tuple[int, ...], torc
     return per_env
 
 
+def step_result(obs: torch.Tensor, floats: torch.Tensor, flags: torch.Tensor, final_obs: torch.Tensor,
+                fallen_start: torch.Tensor, frames: torch.Tensor, blowups: int) -> tuple:  # fmt: skip
+    """What step returns, from a step's tensors: floats (8, N) (rows STEP_FLOAT_ROWS) and flags (4, N) (rows
+    STEP_FLAG_ROWS) handed out row by row as views (unbind: ~1.4 us a view after the physics, a tensor made from
+    each numpy row ~2); the in-process and the sharded env's step both end here."""
+    reward, *terms = floats.unbind()
+    fall, invalid, timeout, done = flags.unbind()
+    info = dict(zip(STEP_FLOATS, terms, strict=True))
+    info.update({"fall": fall, "invalid": invalid, "timeout": timeout, "final_obs": final_obs,
+                 "fallen_start": fallen_start, "frames": frames, "blowups": blowups})  # fmt: skip
+    return obs, reward, done, info
+
+
 def observation(frames, look, rows, t, horizon: int) -> torch.Tensor:
     """Observations (K, O) of envs `rows` (K,) at frames (K, F) and time t (K,), from every env's directive look
     blocks (N, L, LOOK_WIDTH): the pose, then the lookahead of frames t+1..t+H."""
@@ -359,12 +372,9 @@ class HumanoidVecEnv:
         # the buffer's fallen_start, copied before a reset writes it (through numpy: a torch clone took ~6 us at N = 1)
         final_obs, fallen_start = torch.from_numpy(obs), torch.from_numpy(self._views.fallen_start.copy())
         obs = self._auto_reset(obs, flags, ended)
-        info = dict(zip(STEP_FLOATS, map(torch.from_numpy, floats[1:]), strict=True))  # FLOATS[0] is the reward
-        info.update({"fall": torch.from_numpy(flags[0]), "invalid": torch.from_numpy(flags[1]),
-                     "timeout": torch.from_numpy(flags[2]), "final_obs": final_obs, "fallen_start": fallen_start,
-                     "frames": frames, "blowups": self.blowups})  # fmt: skip
         obs = final_obs if ended == 0 else torch.from_numpy(obs)
-        return obs, torch.from_numpy(floats[0]), torch.from_numpy(flags[3]), info
+        return step_result(obs, torch.from_numpy(floats), torch.from_numpy(flags), final_obs, fallen_start, frames,
+                           self.blowups)  # fmt: skip
 
     def step_arrays(self, action) -> StepArrays:
         """step's outputs as the numpy arrays it wraps, new each step (for a caller that copies them elsewhere, a
