@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from mhc.env.actions import checked_action_array
+from mhc.env.collect import Trajectory, check_rollout_inputs, env_rows, run_rollout, trajectory_from, trajectory_shapes
 from mhc.env.vec_env import STEP_FLAG_ROWS, STEP_FLOAT_ROWS, EnvConfig, HumanoidVecEnv, step_outputs, step_result
 from mhc.ipc import (
     SPIN_SECONDS,
@@ -58,6 +59,19 @@ class _Rows:
     def __init__(self, arrays: dict, rows: slice):
         self.views = {name: array[:, rows] if name in _BY_ROW else array[rows] for name, array in arrays.items()}
         self.action = self.views["action"]  # the caller writes each step's actions here
+        self.rows, self.rollout = rows, None  # the rollout block (a SharedArrays), once a collect has named it
+
+    def rollout_arrays(self, name: str, shapes: dict) -> dict[str, np.ndarray]:
+        """The arrays of the caller's rollout block `name` (a worker's: attached on its first use)."""
+        if self.rollout is None or self.rollout.name != name:
+            self.close_rollout()
+            self.rollout = SharedArrays(shapes, name)
+        return self.rollout.arrays
+
+    def close_rollout(self) -> None:
+        if self.rollout is not None:
+            self.rollout.close()
+            self.rollout = None
 
 
 def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
@@ -72,6 +86,10 @@ def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
         ended = np.flatnonzero(out.flags[3])  # final_obs: obs itself but where an episode ended, only those rows
         if len(ended):
             views["final_obs"][ended] = out.final_obs[ended]
+    elif command == "collect":  # a worker gets the block's name and the policy pickled, the caller's shard both
+        block, policy = argument  # as they are
+        arrays = block if isinstance(block, dict) else mine.rollout_arrays(*block)
+        run_rollout(env, pickle.loads(policy) if isinstance(policy, bytes) else policy, env_rows(arrays, mine.rows))
     elif command == "state_dict":
         return env.state_dict(argument)
     elif command == "load_state_dict":
@@ -115,14 +133,15 @@ def _worker_main(conn, bell: Doorbell, shm_name: str, shapes: dict, rows: slice,
             bell.reply(env.blowups, reply is not None)
             if reply is not None:
                 conn.send(reply)
-            elif command == "step":  # the caller is busy with the outputs: do what the next steps would wait
-                # for, until the next command comes
+            elif command in ("step", "collect"):  # the caller is busy with the outputs: do what the next steps
+                # would wait for, until the next command comes
                 try:
                     env.prepare_ahead(more=lambda: not bell.rung())
                 except Exception as error:  # noqa: BLE001 (reported with the next reply, as a step's own errors are)
                     deferred = f"{type(error).__name__}: {error}"
     finally:
         env.close()
+        mine.close_rollout()
         del mine  # its views pin the shared block, which close() would then refuse to release
         shared.close()
 
@@ -148,6 +167,7 @@ class ShardedVecEnv:
         self._outputs = tuple(self.shared.arrays[name] for name in ("obs", "frames", "floats", "flags", "fallen_start"))
         self.rows = split_rows(num_envs, shards)
         self.local, self._local_rows = None, None  # shard 0's env and rows, where it runs here
+        self._rollout = None  # collect's block (a SharedArrays), made for its steps and inputs' shape
         self.procs, self.conns, self.bells, self._blowups = [], [], [], [0] * shards
         first_worker = 1 if caller_shard else 0
         for rows, source in zip(self.rows[first_worker:], sources[first_worker:], strict=True):
@@ -214,6 +234,26 @@ class ShardedVecEnv:
         obs, frames, floats, flags, fallen_start = (torch.from_numpy(array.copy()) for array in self._outputs)
         return step_result(obs, floats, flags, self._final_obs(obs, flags[3]), fallen_start, frames, self.blowups)
 
+    def collect(self, obs: torch.Tensor, policy, inputs: torch.Tensor) -> Trajectory:
+        """inputs.shape[0] control steps of every env with a policy, as HumanoidVecEnv.collect: each shard runs the
+        policy on its envs, from their rows of obs and inputs, in its own process (pickled to the workers), with no
+        exchange between steps; its arrays go through one shared block, copied out at the end."""
+        check_rollout_inputs(obs, inputs, self.num_envs, self.observation_size)
+        shapes = trajectory_shapes(inputs.shape[0], self.num_envs, self.observation_size, tuple(inputs.shape[2:]))
+        if self._rollout is None or self._rollout.shapes != shapes:
+            self._close_rollout()
+            self._rollout = SharedArrays(shapes)
+        arrays = self._rollout.arrays
+        arrays["obs"][0], arrays["inputs"][:] = obs.numpy(), inputs.numpy()
+        workers = [((self._rollout.name, shapes), pickle.dumps(policy))] * len(self.procs)
+        self._run("collect", ([(arrays, policy)] if self.local is not None else []) + workers)
+        return trajectory_from(arrays, copy=True)
+
+    def _close_rollout(self) -> None:
+        if self._rollout is not None:
+            self._rollout.close()
+            self._rollout = None
+
     def _final_obs(self, obs: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
         """The observations before the auto-resets: obs itself where no episode ended (as HumanoidVecEnv gives
         them), the workers' rows of those that did (reading the whole block from the shared memory, ~350 KB at
@@ -251,6 +291,7 @@ class ShardedVecEnv:
         """Stop the workers and free the shared memory."""
         stop_workers(self.conns, self.procs, ("close", None), timeout=10, bells=self.bells)
         self.procs, self.conns, self.bells = [], [], []
+        self._close_rollout()
         if self.local is not None:
             self.local.close()
             self.local, self._local_rows = None, None  # the rows' views pin the shared block

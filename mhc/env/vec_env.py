@@ -383,6 +383,19 @@ class HumanoidVecEnv:
         final_obs, fallen_start = obs, self._views.fallen_start.copy()
         return StepArrays(self._auto_reset(obs, flags, ended), final_obs, frames, floats, flags, fallen_start)
 
+    def collect(self, obs: torch.Tensor, policy, inputs: torch.Tensor):
+        """inputs.shape[0] control steps of every env from its current observations obs (N, O) (the last step's
+        or reset's), each step's actions policy(obs, inputs[t]); returns a mhc.env.collect.Trajectory. The same
+        as that many step calls with those actions."""
+        from mhc.env import collect  # it imports this module's row names
+
+        collect.check_rollout_inputs(obs, inputs, self.num_envs, self.observation_size)
+        shapes = collect.trajectory_shapes(inputs.shape[0], self.num_envs, self.observation_size, inputs.shape[2:])
+        arrays = {name: np.empty(shape, dtype) for name, (shape, dtype) in shapes.items()}
+        arrays["obs"][0], arrays["inputs"][:] = obs.numpy(), inputs.numpy()
+        collect.run_rollout(self, policy, arrays)
+        return collect.trajectory_from(arrays, copy=False)
+
     def _advance(self, action) -> tuple[np.ndarray, ...]:
         """The step up to its auto-resets: what _after_physics returns, with frames and the clipped actions kept
         as the env's frames and prev_action."""
