@@ -128,13 +128,12 @@ class Controller(nn.Module):
 
     def log_prob(self, mean: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """log π(a | s) (B,) under the fixed std."""
-        std = math.exp(self.log_std)
-        z = (action - mean) / std
-        return (-0.5 * z**2 - self.log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        return self.noise_log_prob((action - mean) / math.exp(self.log_std))
 
-    def sample(self, mean: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)  # drawn on the CPU: the same on any device
-        return mean + math.exp(self.log_std) * noise.to(mean.device)
+    def noise_log_prob(self, noise: torch.Tensor) -> torch.Tensor:
+        """log π(a | s) (...) of the actions a = mean + std * noise (..., 28), from the noise alone (the same
+        whatever the means)."""
+        return (-0.5 * noise**2 - self.log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
 
 
 class ActingController:
@@ -162,6 +161,31 @@ class ActingController:
         if self.bf16_copy is None:
             return self.controller(normed)
         return self.bf16_copy(normed.to(torch.bfloat16)).float()
+
+
+class ActingPolicy:
+    """The rollout's policy as an env's collect runs it (mhc.env.collect): actions = mean + std * noise, the
+    means those of the acting controller on the normalised observations, computed where the normaliser lives.
+    Picklable: a sharded env runs it in every shard (on_cpu: the copy for shards that have no accelerator)."""
+
+    def __init__(self, norm: RunningNorm, acting: ActingController, std: float):
+        self.norm, self.acting, self.std = norm, acting, std
+
+    @torch.no_grad()
+    def __call__(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        device = self.norm.mean.device
+        mean = self.acting(self.norm(obs.to(device)))
+        return (mean + self.std * noise.to(device)).cpu()
+
+    def on_cpu(self) -> ActingPolicy:
+        """Itself where it already runs on the CPU, else a copy that does."""
+        if self.norm.mean.device.type == "cpu":
+            return self
+        acting = copy.copy(self.acting)
+        acting.controller = copy.deepcopy(self.acting.controller).cpu()
+        if acting.bf16_copy is not None:
+            acting.bf16_copy = copy.deepcopy(self.acting.bf16_copy).cpu()
+        return ActingPolicy(copy.deepcopy(self.norm).cpu(), acting, self.std)
 
 
 def build_controller(model, obs_size: int) -> Controller:

@@ -33,7 +33,15 @@ from mhc.train.amp import DemoWindows, PartDiscriminators, PoseFrames, ReplayBuf
 from mhc.train.checkpoint import load_checkpoint, save_checkpoint
 from mhc.train.config import TrainConfig, config_from_dict, config_to_dict
 from mhc.train.logger import TrainLogger
-from mhc.train.networks import ActingController, Critic, RunningNorm, bf16_autocast, build_controller, native_bf16
+from mhc.train.networks import (
+    ActingController,
+    ActingPolicy,
+    Critic,
+    RunningNorm,
+    bf16_autocast,
+    build_controller,
+    native_bf16,
+)
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 CHECKPOINT = "checkpoint.pt"
@@ -222,43 +230,39 @@ class Trainer:
 
     @torch.no_grad()
     def _collect(self):
+        """The rollout: the env runs ppo.rollout steps with the acting controller itself (collect; in a sharded env
+        every shard on its own envs, in parallel, with no exchange between steps), its actions' noise drawn here
+        first; then each step's windows, timeouts and episode ends, in step order."""
         c, env = self.config, self.env
         steps, n = c.ppo.rollout, c.num_envs
-        rollout = Rollout.empty(steps, n, env.observation_size, 28)
+        noise = torch.randn((steps, n, 28), generator=self.generator)
+        policy = ActingPolicy(self.obs_norm, self.acting, math.exp(self.controller.log_std))
+        trajectory = env.collect(self.obs, policy if isinstance(env, HumanoidVecEnv) else policy.on_cpu(), noise)
+        done, weight = trajectory.row("done").float(), (~trajectory.row("invalid")).float()
+        zeros = torch.zeros(steps, n)
+        rollout = Rollout(trajectory.obs[:-1], trajectory.actions, self.controller.noise_log_prob(noise), zeros,
+                          zeros.clone(), done, zeros.clone(), weight)  # fmt: skip
         window_numbers = torch.zeros(steps, n, c.amp.window, dtype=torch.long)  # frame numbers into self.frames
-        tracking, energy = torch.zeros(steps, n), torch.zeros(steps, n)
-        sums = dict.fromkeys(REWARD_TERMS, 0.0)
+        tracking = trajectory.row("tracking")
         ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
         timeouts = []  # (step, envs, final observations) of the episodes that timed out
-        obs = self.obs
         for t in range(steps):
-            normed = self.obs_norm(obs.to(self.device))
-            mean = self.acting(normed)
-            action = self.controller.sample(mean, self.generator)
-            rollout.obs[t], rollout.actions[t] = obs, action.cpu()
-            rollout.log_probs[t] = self.controller.log_prob(mean, action).cpu()
-            action = action.cpu()
-            obs, _, done, info = env.step(action)
+            info = trajectory.info(t)
             window_numbers[t] = self.frames.push(info["final_obs"][:, :POSE_SIZE])
-            tracking[t], energy[t] = info["tracking"], info["energy"]
-            rollout.done[t] = done.float()
-            rollout.weight[t] = (~info["invalid"]).float()
             if info["timeout"].any():
                 timeouts.append((t, info["timeout"], info["final_obs"][info["timeout"]]))
-            for k in REWARD_TERMS:
-                sums[k] += float(info[k].mean())
-            self._count_episodes(done, info, tracking[t], ended)
-            if done.any():
-                ids = torch.nonzero(done).squeeze(1)
-                self.frames.start(ids, obs[ids, :POSE_SIZE])
-        self.obs = obs
-        stats = {f"mean_{k}": v / steps for k, v in sums.items()}
+            self._count_episodes(info["done"], info, tracking[t], ended)
+            if info["done"].any():
+                ids = torch.nonzero(info["done"]).squeeze(1)
+                self.frames.start(ids, trajectory.obs[t + 1, ids, :POSE_SIZE])
+        self.obs = trajectory.obs[-1].clone()  # not a view: a checkpoint would save the whole rollout's storage
+        stats = {f"mean_{k}": float(trajectory.row(k).mean()) for k in REWARD_TERMS}
         # NaN in an iteration where no episode ended: the log still has the columns (its first row fixes them)
         count = ended["episodes"]
         stats["episode_length"] = float(np.mean(ended["lengths"])) if count else math.nan
         stats["episode_tracking_return"] = float(np.mean(ended["returns"])) if count else math.nan
         stats["fall_rate"] = ended["falls"] / count if count else math.nan
-        stats["tracking_steps"], stats["energy_steps"] = tracking, energy
+        stats["tracking_steps"], stats["energy_steps"] = tracking, trajectory.row("energy")
         return rollout, window_numbers, rollout.weight > 0, timeouts, stats
 
     @torch.no_grad()

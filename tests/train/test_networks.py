@@ -1,3 +1,6 @@
+import math
+import pickle
+
 import pytest
 import torch
 
@@ -5,7 +8,7 @@ from mhc.env.observations import POSE_SIZE, pose_feature_indices
 from mhc.humanoid import spec
 from mhc.train.amp import PARTS, PartDiscriminators, PoseFrames, ReplayBuffer, style_reward
 from mhc.train.config import PPOConfig
-from mhc.train.networks import ActingController, Controller, Critic, RunningNorm
+from mhc.train.networks import ActingController, ActingPolicy, Controller, Critic, RunningNorm
 from mhc.train.ppo import Rollout, compute_gae, ppo_update
 
 
@@ -140,7 +143,7 @@ def test_bf16_update_measures_its_ratio_against_its_own_numerics():
     norm = RunningNorm(obs_size)
     with torch.no_grad():
         mean = controller(norm(rollout.obs.flatten(0, 1)))
-        actions = controller.sample(mean)
+        actions = mean + math.exp(controller.log_std) * torch.randn_like(mean)
         rollout.actions[:] = actions.reshape(steps, n, -1)
         rollout.log_probs[:] = controller.log_prob(mean, actions).reshape(steps, n)
         with torch.autocast("cpu", dtype=torch.bfloat16):
@@ -172,6 +175,23 @@ def test_the_bf16_acting_copy_gives_the_autocast_means_and_follows_the_weights_o
         assert not torch.equal(acting(obs), moved)
         acting.sync()
         assert torch.equal(acting(obs), moved)
+
+
+def test_the_acting_policy_acts_around_the_normalised_means_and_its_pickled_copy_acts_the_same():
+    torch.manual_seed(0)
+    controller, norm = Controller(POSE_SIZE + 300, [64], [64, 64], -2.9), RunningNorm(POSE_SIZE + 300)
+    norm.update(torch.randn(100, POSE_SIZE + 300) * 3 + 1)
+    obs, noise = torch.randn(16, POSE_SIZE + 300), torch.randn(16, 28)
+    policy = ActingPolicy(norm, ActingController(controller, bf16=False), math.exp(-2.9))
+    action = policy(obs, noise)
+    with torch.no_grad():
+        mean = controller(norm(obs))
+    assert torch.equal(action, mean + math.exp(-2.9) * noise)
+    # the log-probability from the noise alone is the one of the action under the means, by hand
+    by_hand = (-0.5 * noise**2 - (-2.9) - 0.5 * math.log(2 * math.pi)).sum(-1)
+    assert torch.allclose(controller.noise_log_prob(noise), by_hand, rtol=1e-6)
+    assert torch.allclose(controller.log_prob(mean, action), by_hand, rtol=1e-5)
+    assert policy.on_cpu() is policy and torch.equal(pickle.loads(pickle.dumps(policy))(obs, noise), action)
 
 
 def test_fused_adam_steps_as_torch_adam_and_stays_fused_when_it_loads_an_unfused_state():
