@@ -15,7 +15,9 @@ mhc.sim.bullet_api, where it is reachable):
 env: the env's step with uniform random actions (observations, rewards, termination, auto-resets from the M+
 sampler included); with P = 2 processes both ways of splitting it: "physics" (HumanoidVecEnv: this process
 and a worker each run the PyBullet of N, the env logic of all runs here) and "sharded" (ShardedVecEnv: this
-process and a worker each run a whole env of N with its own sampler).
+process and a worker each run a whole env of N with its own sampler); and "collect": the env (in process, or with
+P = 2 sharded) stepped by its collect, 32 steps a call with the same random actions as its policy's inputs, as the
+trainer's rollout runs it (in a sharded env each shard steps with no exchange between steps, mhc.env.collect).
 deepmimic: pybullet's own DeepMimic env (pybullet_envs.deep_mimic, walk clip, stable PD, uniform random actions
 in its bounds), stepped as its gym wrapper steps it (reward, action, physics substeps to 1/30 s, state, reset on
 the episode's end) without the wrapper itself, which needs the old `gym` package; at 60 Hz and at its default 240.
@@ -48,6 +50,7 @@ import pybullet as p
 import torch
 
 from mhc.augment import MPlus, build_pairs
+from mhc.env.collect import GivenActions
 from mhc.env.sharded import ShardedVecEnv
 from mhc.env.vec_env import EnvConfig, HumanoidVecEnv
 from mhc.episodes import EpisodeSampler, shard_seeds
@@ -298,11 +301,37 @@ class EnvLoop:
         self.env.close()
 
 
+COLLECT_STEPS = 32  # the default config's rollout
+
+
+class CollectLoop(EnvLoop):
+    """An env stepped by collect (mhc.env.collect), COLLECT_STEPS steps a call, with the same random actions as
+    EnvLoop's as the policy's inputs (GivenActions): in a sharded env each shard steps its envs with no exchange
+    between steps; the trainer's rollout runs this way."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.inputs = torch.stack(self.actions).split(COLLECT_STEPS)
+        self.obs, self._chunk = env.reset(), 0
+
+    def run(self, seconds: float) -> tuple[int, float]:
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            inputs, self._chunk = self.inputs[self._chunk], (self._chunk + 1) % len(self.inputs)
+            trajectory = self.env.collect(self.obs, GivenActions(), inputs)
+            self.obs = trajectory.obs[-1]
+            self.dones += int(trajectory.flags[:, 3].sum())
+            steps += inputs.shape[0]
+        self.steps += steps * self.env.num_envs
+        return steps * self.env.num_envs, time.perf_counter() - start
+
+
 def build_env(samplers: list, n: int, workers: int, config: EnvConfig, mode: str):
     """n * workers envs: mode "in-process" (workers=1), "physics" (HumanoidVecEnv: PyBullet split over this
-    process and workers - 1 spawned, env logic here) or "sharded" (whole envs, each with its own sampler, one
-    here and workers - 1 in spawned workers)."""
-    if mode == "sharded":
+    process and workers - 1 spawned, env logic here), "sharded" (whole envs, each with its own sampler, one
+    here and workers - 1 in spawned workers) or "collect" (the sharded env with workers > 1, else the in-process
+    one, stepped by CollectLoop)."""
+    if mode == "sharded" or (mode == "collect" and workers > 1):
         return ShardedVecEnv(n * workers, samplers[:workers], config)
     return HumanoidVecEnv(n * workers, samplers[0], config, workers=workers)
 
@@ -363,7 +392,7 @@ def main() -> None:
           f"{'resets/step':>12}")  # fmt: skip
     median = statistics.median
     scaling = {}
-    for workers, modes in ((1, ("in-process",)), (2, ("physics", "sharded"))):
+    for workers, modes in ((1, ("in-process", "collect")), (2, ("physics", "sharded", "collect"))):
         if workers not in args.workers:
             continue
         # P > 1: P copies of each reference loop side by side, each in its own process, as the env's workers run
@@ -372,7 +401,7 @@ def main() -> None:
             replay_side = LoopWorkers(ReplayLoop, (n, recorded, bare_config), workers) if workers > 1 else replay[n]
             bare_side = LoopWorkers(BareLoop, (n, physics), workers) if workers > 1 else bare[n]
             for mode in modes:
-                env = EnvLoop(build_env(samplers, n, workers, config, mode))
+                env = (CollectLoop if mode == "collect" else EnvLoop)(build_env(samplers, n, workers, config, mode))
                 loops = {"env": env, "replay": replay_side, "bare": bare_side, "deepmimic": side}
                 if workers > 1 and mode == modes[0]:
                     loops["replay alone"] = replay[n]

@@ -14,7 +14,7 @@ from tests.conftest import REPO
 
 SCRIPTS = {
     "bench_env_parts.py": (["--n", "1", "--seconds", "0.3", "--rounds", "1"], "physics (PD + substeps) and reads"),
-    "bench_env.py": (["--sizes", "1", "--workers", "1", "--seconds", "0.3"], "in-process"),
+    "bench_env.py": (["--sizes", "1", "--workers", "1", "--seconds", "0.3"], "    collect"),  # its last env row
 }
 
 
