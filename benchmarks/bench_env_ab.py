@@ -9,15 +9,16 @@ a change to the env is measured this way.
 Both envs step uniform random actions with episodes from their own package's M+ sampler (the same seeds) over
 this checkout's embedded DeepMimic dataset. mode "in-process" (one HumanoidVecEnv of N envs, against one bare loop),
 "sharded" (a ShardedVecEnv of 2 shards x N, one in this process and one in a worker, against two bare loops side
-by side, per core) or "physics" (a HumanoidVecEnv of 2 x N envs whose PyBullet is split over this process and a
-physics worker, against the same two loops). Prints the medians
-over the slices of this / before, this / bare and before / bare.
+by side, per core), "physics" (a HumanoidVecEnv of 2 x N envs whose PyBullet is split over this process and a
+physics worker, against the same two loops) or "collect" (the sharded env stepped by its collect, as bench_env's
+CollectLoop; both commits need it). Prints the medians over the slices of this / before, this / bare and before /
+bare.
 
 The env built (and run) first in a process runs slower: the same code against itself gave this / before 0.949
 built first and 1.014-1.024 built second (in-process, N = 64). So by default (--order both) the comparison runs
 twice, in two processes, each env first once, and prints both and their geometric mean.
-usage: python benchmarks/bench_env_ab.py [--against REV] [--mode in-process|sharded|physics] [--n 64] [--seconds 10]
-       [--order both|this-first|before-first]
+usage: python benchmarks/bench_env_ab.py [--against REV] [--mode in-process|sharded|physics|collect] [--n 64]
+       [--seconds 10] [--order both|this-first|before-first]
 example: python benchmarks/bench_env_ab.py --against HEAD~2 --mode sharded   (~3 min)
 """
 
@@ -36,7 +37,7 @@ import tempfile
 from pathlib import Path
 
 import torch
-from bench_env import EnvLoop, LoopWorkers, ReplayLoop, interleaved
+from bench_env import CollectLoop, EnvLoop, LoopWorkers, ReplayLoop, interleaved
 
 from mhc.augment import MPlus, build_pairs
 from mhc.env.vec_env import EnvConfig
@@ -76,7 +77,7 @@ def build_env(package: dict, dataset, mode: str, n: int):
         mplus.get(entry)
     samplers = [package["episodes"].EpisodeSampler(mplus, p_fallen=0.0, seed=seed) for seed in shard_seeds(0, 2)]
     config = package["vec_env"].EnvConfig(compiled=True)
-    if mode == "sharded":
+    if mode in ("sharded", "collect"):
         return package["sharded"].ShardedVecEnv(2 * n, samplers, config)
     return package["vec_env"].HumanoidVecEnv(2 * n if mode == "physics" else n, samplers[0], config,
                                              workers=2 if mode == "physics" else 1)  # fmt: skip
@@ -102,7 +103,7 @@ def both_orders(argv: list[str]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--against", default="HEAD", help="the commit to compare with (default HEAD)")
-    parser.add_argument("--mode", default="in-process", choices=("in-process", "sharded", "physics"))
+    parser.add_argument("--mode", default="in-process", choices=("in-process", "sharded", "physics", "collect"))
     parser.add_argument("--n", type=int, default=64, help="envs (per worker in the modes over 2 workers)")
     parser.add_argument("--seconds", type=float, default=10.0, help="seconds of each, in 0.5 s slices")
     parser.add_argument("--order", default="both", choices=ORDERS, help="which env is built and run first")
@@ -124,7 +125,8 @@ def main() -> None:
         bare = LoopWorkers(ReplayLoop, replay, 2) if workers == 2 else ReplayLoop(*replay)
         packages = {"this": "mhc", "before": BEFORE}
         first = [name for name in packages if args.order.startswith(name)]
-        loops = {name: EnvLoop(build_env(load(packages[name]), dataset, args.mode, args.n))
+        loop_class = CollectLoop if args.mode == "collect" else EnvLoop
+        loops = {name: loop_class(build_env(load(packages[name]), dataset, args.mode, args.n))
                  for name in first + [name for name in packages if name not in first]}  # fmt: skip
         loops["bare"] = bare
         try:
