@@ -239,22 +239,11 @@ class Trainer:
         policy = ActingPolicy(self.obs_norm, self.acting, math.exp(self.controller.log_std))
         trajectory = env.collect(self.obs, policy if isinstance(env, HumanoidVecEnv) else policy.on_cpu(), noise)
         done, weight = trajectory.row("done").float(), (~trajectory.row("invalid")).float()
-        zeros = torch.zeros(steps, n)
-        rollout = Rollout(trajectory.obs[:-1], trajectory.actions, self.controller.noise_log_prob(noise), zeros,
-                          zeros.clone(), done, zeros.clone(), weight)  # fmt: skip
-        window_numbers = torch.zeros(steps, n, c.amp.window, dtype=torch.long)  # frame numbers into self.frames
+        z = lambda: torch.zeros(steps, n)  # values, rewards and bootstrap values: filled after the rollout
+        rollout = Rollout(trajectory.obs[:-1], trajectory.actions, self.controller.noise_log_prob(noise), z(), z(),
+                          done, z(), weight)  # fmt: skip
         tracking = trajectory.row("tracking")
-        ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
-        timeouts = []  # (step, envs, final observations) of the episodes that timed out
-        for t in range(steps):
-            info = trajectory.info(t)
-            window_numbers[t] = self.frames.push(info["final_obs"][:, :POSE_SIZE])
-            if info["timeout"].any():
-                timeouts.append((t, info["timeout"], info["final_obs"][info["timeout"]]))
-            self._count_episodes(info["done"], info, tracking[t], ended)
-            if info["done"].any():
-                ids = torch.nonzero(info["done"]).squeeze(1)
-                self.frames.start(ids, trajectory.obs[t + 1, ids, :POSE_SIZE])
+        window_numbers, timeouts, ended = self._per_step(trajectory, tracking)
         self.obs = trajectory.obs[-1].clone()  # not a view: a checkpoint would save the whole rollout's storage
         stats = {f"mean_{k}": float(trajectory.row(k).mean()) for k in REWARD_TERMS}
         # NaN in an iteration where no episode ended: the log still has the columns (its first row fixes them)
@@ -264,6 +253,24 @@ class Trainer:
         stats["fall_rate"] = ended["falls"] / count if count else math.nan
         stats["tracking_steps"], stats["energy_steps"] = tracking, trajectory.row("energy")
         return rollout, window_numbers, rollout.weight > 0, timeouts, stats
+
+    def _per_step(self, trajectory, tracking: torch.Tensor) -> tuple:
+        """Each step's bookkeeping, in step order: its windows' frame numbers into self.frames (T, N, W), the
+        timed-out episodes' (step, envs, final observations), and what the episodes that ended reached."""
+        steps, n = tracking.shape
+        window_numbers = torch.zeros(steps, n, self.config.amp.window, dtype=torch.long)
+        ended = {"returns": [], "lengths": [], "falls": 0, "episodes": 0}
+        timeouts = []
+        for t in range(steps):
+            info = trajectory.info(t)
+            window_numbers[t] = self.frames.push(info["final_obs"][:, :POSE_SIZE])
+            if info["timeout"].any():
+                timeouts.append((t, info["timeout"], info["final_obs"][info["timeout"]]))
+            self._count_episodes(info["done"], info, tracking[t], ended)
+            if info["done"].any():
+                ids = torch.nonzero(info["done"]).squeeze(1)
+                self.frames.start(ids, trajectory.obs[t + 1, ids, :POSE_SIZE])
+        return window_numbers, timeouts, ended
 
     @torch.no_grad()
     def _values(self, rollout: Rollout, normed: torch.Tensor, timeouts: list) -> torch.Tensor:
