@@ -178,13 +178,13 @@ class ActingPolicy:
         return (mean + self.std * noise.to(device)).cpu()
 
     def on_cpu(self) -> ActingPolicy:
-        """Itself where it already runs on the CPU, else a copy that does."""
+        """Itself where it already runs on the CPU, else a copy that does: in bf16 only where this CPU computes it
+        natively (an accelerator's learner acts in bf16 for its own sake; emulated on a CPU it is ~30x slower; the
+        bf16 update recomputes its baseline either way, mhc.train.ppo.behaviour_log_probs)."""
         if self.norm.mean.device.type == "cpu":
             return self
-        acting = copy.copy(self.acting)
-        acting.controller = copy.deepcopy(self.acting.controller).cpu()
-        if acting.bf16_copy is not None:
-            acting.bf16_copy = copy.deepcopy(self.acting.bf16_copy).cpu()
+        bf16 = self.acting.bf16_copy is not None and native_bf16(torch.device("cpu"))
+        acting = ActingController(copy.deepcopy(self.acting.controller).cpu(), bf16)
         return ActingPolicy(copy.deepcopy(self.norm).cpu(), acting, self.std)
 
 
