@@ -65,8 +65,12 @@ class GivenActions:
         return inputs
 
 
-def trajectory_shapes(steps: int, num_envs: int, obs_size: int, input_shape: tuple[int, ...]) -> dict:
-    """Name -> (shape, numpy dtype) of a rollout's arrays: a Trajectory's, and the policy's inputs (T, N, ...)."""
+def rollout_shapes(obs: torch.Tensor, inputs: torch.Tensor, num_envs: int, obs_size: int) -> dict:
+    """Name -> (shape, numpy dtype) of the arrays of a rollout from obs with inputs: a Trajectory's, and the
+    policy's inputs (T, N, ...); a ValueError unless obs is (N, O) and inputs (T, N, ...) with T >= 1, both
+    finite."""
+    _check_rollout_inputs(obs, inputs, num_envs, obs_size)
+    steps, input_shape = inputs.shape[0], tuple(inputs.shape[2:])
     return {
         "obs": ((steps + 1, num_envs, obs_size), np.float32), "actions": ((steps, num_envs, 28), np.float32),
         "floats": ((steps, len(STEP_FLOAT_ROWS), num_envs), np.float32),
@@ -81,8 +85,7 @@ def env_rows(arrays: dict[str, np.ndarray], rows: slice) -> dict[str, np.ndarray
     return {name: array[(slice(None),) * _BY_ENV_AXIS[name] + (rows,)] for name, array in arrays.items()}
 
 
-def check_rollout_inputs(obs: torch.Tensor, inputs: torch.Tensor, num_envs: int, obs_size: int) -> None:
-    """A ValueError unless obs is (N, O) and inputs (T, N, ...) with T >= 1, both finite."""
+def _check_rollout_inputs(obs: torch.Tensor, inputs: torch.Tensor, num_envs: int, obs_size: int) -> None:
     if tuple(obs.shape) != (num_envs, obs_size):
         raise ValueError(f"rollout observations of shape {tuple(obs.shape)}, expected ({num_envs}, {obs_size})")
     if inputs.dim() < 2 or inputs.shape[0] < 1 or inputs.shape[1] != num_envs:
@@ -101,9 +104,7 @@ def run_rollout(env, policy, arrays: dict[str, np.ndarray]) -> None:
         actions[t] = policy(torch.from_numpy(obs[t]), torch.from_numpy(inputs[t]))
         out = env.step_arrays(actions[t])
         obs[t + 1], floats[t], flags[t] = out.obs, out.floats, out.flags
-        ended = np.flatnonzero(out.flags[3])
-        if len(ended):
-            final_obs[t][ended] = out.final_obs[ended]
+        out.write_final_obs(final_obs[t])
 
 
 def trajectory_from(arrays: dict[str, np.ndarray], copy: bool) -> Trajectory:

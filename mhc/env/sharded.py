@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from mhc.env.actions import checked_action_array
-from mhc.env.collect import Trajectory, check_rollout_inputs, env_rows, run_rollout, trajectory_from, trajectory_shapes
+from mhc.env.collect import Trajectory, env_rows, rollout_shapes, run_rollout, trajectory_from
 from mhc.env.vec_env import STEP_FLAG_ROWS, STEP_FLOAT_ROWS, EnvConfig, HumanoidVecEnv, step_outputs, step_result
 from mhc.ipc import (
     SPIN_SECONDS,
@@ -83,9 +83,7 @@ def _serve(env: HumanoidVecEnv, mine: _Rows, command: str, argument):
         out = env.step_arrays(mine.action)
         views["obs"][:], views["frames"][:], views["fallen_start"][:] = out.obs, out.frames, out.fallen_start
         views["floats"][:], views["flags"][:] = out.floats, out.flags
-        ended = np.flatnonzero(out.flags[3])  # final_obs: obs itself but where an episode ended, only those rows
-        if len(ended):
-            views["final_obs"][ended] = out.final_obs[ended]
+        out.write_final_obs(views["final_obs"])
     elif command == "collect":  # a worker gets the block's name and the policy pickled, the caller's shard both
         block, policy = argument  # as they are
         arrays = block if isinstance(block, dict) else mine.rollout_arrays(*block)
@@ -238,8 +236,7 @@ class ShardedVecEnv:
         """inputs.shape[0] control steps of every env with a policy, as HumanoidVecEnv.collect: each shard runs the
         policy on its envs, from their rows of obs and inputs, in its own process (pickled to the workers), with no
         exchange between steps; its arrays go through one shared block, copied out at the end."""
-        check_rollout_inputs(obs, inputs, self.num_envs, self.observation_size)
-        shapes = trajectory_shapes(inputs.shape[0], self.num_envs, self.observation_size, tuple(inputs.shape[2:]))
+        shapes = rollout_shapes(obs, inputs, self.num_envs, self.observation_size)
         if self._rollout is None or self._rollout.shapes != shapes:
             self._close_rollout()
             self._rollout = SharedArrays(shapes)

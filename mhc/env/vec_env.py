@@ -122,6 +122,12 @@ class StepArrays(NamedTuple):
     flags: np.ndarray
     fallen_start: np.ndarray
 
+    def write_final_obs(self, into: np.ndarray) -> None:
+        """final_obs into `into` (N, O) only in the rows whose episode ended (elsewhere it is obs itself)."""
+        ended = np.flatnonzero(self.flags[3])
+        if len(ended):
+            into[ended] = self.final_obs[ended]
+
 
 def step_outputs(observation_size: int) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
     """Name -> (shape per env, dtype) of every tensor step returns: obs, reward, done and the info tensors."""
@@ -389,8 +395,7 @@ class HumanoidVecEnv:
         as that many step calls with those actions."""
         from mhc.env import collect  # it imports this module's row names
 
-        collect.check_rollout_inputs(obs, inputs, self.num_envs, self.observation_size)
-        shapes = collect.trajectory_shapes(inputs.shape[0], self.num_envs, self.observation_size, inputs.shape[2:])
+        shapes = collect.rollout_shapes(obs, inputs, self.num_envs, self.observation_size)
         arrays = {name: np.empty(shape, dtype) for name, (shape, dtype) in shapes.items()}
         arrays["obs"][0], arrays["inputs"][:] = obs.numpy(), inputs.numpy()
         collect.run_rollout(self, policy, arrays)
